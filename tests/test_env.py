@@ -1,0 +1,142 @@
+"""The window task on the C MuJoCo backend: rewards, endings, auto-reset, NaN guard, compile count."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from winjax.env import EnvConfig, make_env, step
+from winjax.env.scripted import joint_waypoints, waypoint_actions
+from winjax.scene.config import SceneConfig
+
+STEP = np.float32(-1 / 3000)
+FIXED = dict(
+    window_xy_range=0.0, window_yaw_range=0.0, target_xyz_range=0.0, target_yaw_range=0.0, joint_noise=0.0
+)
+
+
+@pytest.fixture(scope="session")
+def c_env():
+    return make_env(EnvConfig(backend="c", **FIXED))
+
+
+@pytest.fixture(scope="session")
+def c_rollout(c_env):
+    """One compiled program: a scanned rollout of raw (non-resetting) steps."""
+
+    def run(state, actions):
+        def body(s, a):
+            s = step(c_env, s, a)
+            return s, (s.reward, s.done, s.truncated, s.task.grasped, s.obs)
+
+        return jax.lax.scan(body, state, actions)
+
+    return jax.jit(run)
+
+
+def scripted_actions(env):
+    wps = joint_waypoints(env.scene)
+    return waypoint_actions(env.scene, env.scene.config.start_qpos, wps, env.consts.max_delta)
+
+
+def test_scripted_pickup_then_installation(c_env, c_rollout):
+    state = c_env.reset(jax.random.key(0))
+    actions = scripted_actions(c_env)
+    final, (reward, done, truncated, grasped, _) = c_rollout(state, jnp.asarray(actions))
+    reward, done, grasped = map(np.asarray, (reward, done, grasped))
+    end = int(np.argmax(done))
+    assert done.any(), "the scripted plan never finished the task"
+    events = {int(t): float(reward[t]) for t in np.nonzero(reward != STEP)[0] if t <= end}
+    pick = int(np.argmax(grasped))
+    assert events == {pick: 1.0, end: 2.0}, events
+    assert pick < end and not bool(np.asarray(truncated)[end])
+    # Exactly the paper's return: +1 +2 and -1/3000 for every other step.
+    np.testing.assert_allclose(reward[: end + 1].sum(), 3.0 + (end - 1) * STEP, rtol=1e-5)
+    assert bool(final.task.installed[end] if final.task.installed.ndim else final.task.installed)
+
+
+def test_arm_loaded_by_window_holds_pose(c_env, c_rollout):
+    """Servos + gravity compensation keep the tool within 2 cm of where it was with 8 kg on it."""
+    state = c_env.reset(jax.random.key(0))
+    actions = scripted_actions(c_env)
+    pick_done = 140  # after the lift waypoint: window held up in the air
+    mid, _ = c_rollout(state, jnp.asarray(actions[:pick_done]))
+    assert bool(mid.task.grasped)
+    held, _ = c_rollout(mid, jnp.zeros((120, 7), jnp.float32))
+    m = c_env.scene.mj_model
+    import mujoco
+
+    d = mujoco.MjData(m)
+
+    def tool_at(q):
+        d.qpos[:7] = q
+        mujoco.mj_kinematics(m, d)
+        return d.site_xpos[c_env.scene.ids.ee_site].copy()
+
+    # Tracking error: where the tool is against where the joint targets put it.
+    err = np.linalg.norm(tool_at(np.asarray(held.physics.qpos[:7])) - tool_at(np.asarray(held.physics.ctrl)))
+    assert err < 0.02, f"the arm sags {err:.3f} m under the window"
+    wz = float(held.physics.qpos[c_env.scene.ids.window_qpos + 2])
+    assert wz > 0.3, f"the window should hang from the tool, found at z = {wz:.3f}"
+
+
+def test_collision_ends_episode_with_minus_one():
+    # A window placed under the arm's base: the arm touches it at once.
+    env = make_env(EnvConfig(backend="c", scene=SceneConfig(window_pos=(-0.42, 0.0, 0.02)), **FIXED))
+    s = jax.jit(lambda st, a: step(env, st, a))(env.reset(jax.random.key(0)), jnp.zeros(7))
+    assert float(s.reward) == -1.0 and bool(s.done) and not bool(s.truncated) and bool(s.task.collided)
+
+
+def test_truncation_at_max_steps(c_rollout, c_env):
+    env = dataclasses.replace(c_env, config=dataclasses.replace(c_env.config, max_steps=5))
+    state = env.reset(jax.random.key(0))
+    run = jax.jit(
+        lambda st, a: jax.lax.scan(
+            lambda s, x: (step(env, s, x), (step(env, s, x).done, step(env, s, x).truncated)), st, a
+        )
+    )
+    _, (done, trunc) = run(state, jnp.zeros((6, 7)))
+    assert np.asarray(done)[:5].tolist() == [False] * 4 + [True]
+    assert bool(np.asarray(trunc)[4])
+
+
+def test_autoreset_fresh_starts_and_terminal_obs():
+    env = make_env(EnvConfig(backend="c", max_steps=3))
+    keys = jax.random.split(jax.random.key(1), 4)
+    state = jax.vmap(env.reset)(keys)
+    stepper = jax.jit(jax.vmap(env.step))
+    starts = [np.asarray(state.obs)]
+    for t in range(3):
+        prev = state
+        state = stepper(state, jnp.ones((4, 7)) * 0.5)
+    assert np.asarray(state.done).all() and np.asarray(state.truncated).all()
+    # The terminal observation is where the finished episode ended, the obs is a new start.
+    ended = stepper(prev, jnp.ones((4, 7)) * 0.5)
+    np.testing.assert_allclose(np.asarray(ended.terminal_obs), np.asarray(state.terminal_obs))
+    assert not np.allclose(np.asarray(state.obs), np.asarray(state.terminal_obs))
+    assert np.asarray(state.step).tolist() == [0] * 4
+    starts.append(np.asarray(state.obs))
+    # Fresh random starts: differ across envs and from the first episode's starts.
+    assert not np.allclose(starts[0], starts[1])
+    assert len({tuple(np.round(o[7:9], 5)) for o in starts[1]}) == 4
+
+
+def test_nan_physics_is_reset_and_counted():
+    env = make_env(EnvConfig(backend="c"))
+    state = env.reset(jax.random.key(2))
+    bad = state.replace(physics=state.physics.replace(qvel=state.physics.qvel.at[0].set(jnp.nan)))
+    out = jax.jit(env.step)(bad, jnp.zeros(7))
+    assert bool(out.done) and bool(out.truncated) and int(out.nonfinite) == 1
+    for leaf in jax.tree.leaves(out):
+        if jnp.issubdtype(leaf.dtype, jnp.floating):
+            assert np.isfinite(np.asarray(leaf)).all()
+
+
+def test_one_compile_serves_all_steps(c_env):
+    stepper = jax.jit(jax.vmap(c_env.step))
+    state = jax.vmap(c_env.reset)(jax.random.split(jax.random.key(3), 2))
+    for t in range(5):
+        state = stepper(state, jnp.full((2, 7), 0.1 * t, jnp.float32))
+    assert stepper._cache_size() == 1

@@ -1,0 +1,91 @@
+"""EnvConfig: the task on top of the scene (observations, actions, rewards, endings, randomisation)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from winjax.scene.config import SceneConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The window pickup-and-installation task (seed paper, section 4.1).
+
+    Rewards follow the paper exactly: +1 when the window is picked up, +2 when it is installed, -1 when
+    the arm collides with it, and ``step_penalty`` (-1/3000) on every other step. Dense shaping is
+    off by default and in the ``paper`` preset.
+    """
+
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    backend: str = "auto"  # "mjx", "c" (C MuJoCo via mujoco.rollout) or "auto" (GPU: mjx, else c)
+    mjx_impl: str = "jax"  # "jax" or "warp" (GPU)
+    nthread: int = 0  # C backend threads; 0: all CPUs
+    observation: str = "paper"  # "paper" (21 numbers) or "rich" (adds velocities and relative vectors)
+
+    max_steps: int = 3000  # episodes are truncated (bootstrapped) here
+    action_scale: float = 1.0  # an action of 1 moves a joint at this fraction of its speed limit
+
+    pickup_threshold: float = 0.10  # tool face to the window's grasp point [m]
+    install_pos_tol: float = 0.05  # window centre to target centre [m]
+    install_rot_tol: float = math.radians(15.0)  # window to target, up to the panel's symmetry [rad]
+    collision_margin: float = 0.0  # arm-window distance that counts as touching [m]
+
+    pickup_reward: float = 1.0
+    install_reward: float = 2.0
+    collision_reward: float = -1.0
+    step_penalty: float = -1.0 / 3000.0
+    # Optional dense shaping (per step, off by default): -w * distance.
+    shaping_ee_to_window: float = 0.0
+    shaping_window_to_target: float = 0.0
+
+    # Start-state randomisation (uniform in +-range).
+    window_xy_range: float = 0.05
+    window_yaw_range: float = 0.15
+    target_xyz_range: float = 0.02
+    target_yaw_range: float = 0.05
+    joint_noise: float = 0.02
+
+    def __post_init__(self):
+        def positive(name):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"EnvConfig.{name} must be positive and finite, got {v!r}")
+
+        def nonneg(name):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"EnvConfig.{name} must be >= 0 and finite, got {v!r}")
+
+        for name in ("pickup_threshold", "install_pos_tol", "install_rot_tol", "action_scale"):
+            positive(name)
+        for name in (
+            "collision_margin",
+            "window_xy_range",
+            "window_yaw_range",
+            "target_xyz_range",
+            "target_yaw_range",
+            "joint_noise",
+            "shaping_ee_to_window",
+            "shaping_window_to_target",
+        ):
+            nonneg(name)
+        if self.max_steps < 1:
+            raise ValueError(f"EnvConfig.max_steps must be >= 1, got {self.max_steps}")
+        if self.install_rot_tol > math.pi:
+            raise ValueError(f"EnvConfig.install_rot_tol must be <= pi, got {self.install_rot_tol}")
+        if self.backend not in ("auto", "mjx", "c"):
+            raise ValueError(f"EnvConfig.backend must be 'auto', 'mjx' or 'c', got {self.backend!r}")
+        if self.mjx_impl not in ("jax", "warp"):
+            raise ValueError(f"EnvConfig.mjx_impl must be 'jax' or 'warp', got {self.mjx_impl!r}")
+        if self.observation not in ("paper", "rich"):
+            raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
+
+    @classmethod
+    def paper(cls, **overrides) -> EnvConfig:
+        """The paper's task as closely as its text allows: 21-number state, sparse rewards, 3000 steps."""
+        base = dict(
+            observation="paper", max_steps=3000, shaping_ee_to_window=0.0, shaping_window_to_target=0.0
+        )
+        base.update(overrides)
+        return cls(**base)

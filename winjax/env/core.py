@@ -1,0 +1,278 @@
+"""The environment: ``reset`` and ``step`` as pure single-env functions (the caller vmaps and jits)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from winjax.env import geometry
+from winjax.env.config import EnvConfig
+from winjax.physics import make_physics
+from winjax.scene.builder import _LINKS, Scene, build_scene, target_quat, window_start_quat
+from winjax.scene.config import IIWA_JOINT_LIMITS
+from winjax.types import EnvState, TaskState
+
+
+@dataclasses.dataclass(frozen=True)
+class _Constants:
+    """Arrays the pure functions index; built once on the host."""
+
+    start_qpos: np.ndarray  # [7]
+    joint_limits: np.ndarray  # [7]
+    max_delta: np.ndarray  # [7] rad per control step at action 1
+    window_pos: np.ndarray  # [3]
+    window_quat: np.ndarray  # [4]
+    window_half: np.ndarray  # [3]
+    target_pos: np.ndarray  # [3]
+    target_quat: np.ndarray  # [4]
+    seg_a: np.ndarray  # [7, 3] capsule end points in their link frames
+    seg_b: np.ndarray  # [7, 3]
+    radius: np.ndarray  # [8] link1..7 and the base sphere
+    base_center: np.ndarray  # [3]
+
+
+def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
+    sc = scene.config
+    seg_a, seg_b, radius = [], [], []
+    for _, _, _, _, _, _, (gtype, r, where) in _LINKS:
+        v = np.array([float(x) for x in where.split()])
+        a, b = (v[:3], v[3:]) if gtype == "capsule" else (v, v)
+        seg_a.append(a)
+        seg_b.append(b)
+        radius.append(r)
+    radius.append(0.135)
+    return _Constants(
+        start_qpos=np.array(sc.start_qpos),
+        joint_limits=np.array(IIWA_JOINT_LIMITS),
+        max_delta=np.array(sc.max_joint_delta) * cfg.action_scale,
+        window_pos=np.array(sc.window_pos),
+        window_quat=window_start_quat(sc),
+        window_half=np.array(sc.window_size) / 2,
+        target_pos=np.array(sc.target_pos),
+        target_quat=target_quat(sc),
+        seg_a=np.array(seg_a),
+        seg_b=np.array(seg_b),
+        radius=np.array(radius),
+        base_center=np.array([-0.02, 0.0, 0.06]),
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Env:
+    """The window task. Construct with ``make_env``; satisfies ``winjax.types.Env``.
+
+    ``env.reset(key)`` and ``env.step(state, action)`` are the auto-resetting pair a learner uses;
+    the module functions ``reset(env, key)`` and ``step(env, state, action)`` step without it.
+    """
+
+    config: EnvConfig
+    scene: Scene
+    physics: object
+    consts: _Constants
+
+    @property
+    def observation_size(self) -> int:
+        return 21 if self.config.observation == "paper" else 21 + 7 + 3 + 3 + 3 + 1
+
+    @property
+    def action_size(self) -> int:
+        return 7
+
+    @property
+    def backend(self) -> str:
+        return self.physics.name
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return reset(self, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        return step_autoreset(self, state, action)
+
+
+def make_env(config: EnvConfig | None = None) -> Env:
+    """Builds the scene, its physics backend and the task constants."""
+    config = EnvConfig() if config is None else config
+    scene = build_scene(config.scene)
+    physics = make_physics(
+        scene.mj_model, config.scene.substeps, config.backend, config.mjx_impl, config.nthread or None
+    )
+    return Env(config=config, scene=scene, physics=physics, consts=_constants(scene, config))
+
+
+def _f32(x) -> jax.Array:
+    return jnp.asarray(x, jnp.float32)
+
+
+def _task0() -> TaskState:
+    false = jnp.zeros((), bool)
+    return TaskState(grasped=false, installed=false, collided=false, picked_reward_given=false)
+
+
+def observe(env: Env, phys) -> jax.Array:
+    """The observation of a physics state: the paper's 21 numbers (or the rich variant)."""
+    ids = env.scene.ids
+    q = phys.qpos[jnp.array(ids.arm_qpos)]
+    wq = phys.qpos[ids.window_qpos : ids.window_qpos + 7]
+    tgt = jnp.concatenate([phys.mocap_pos[ids.target_mocap], phys.mocap_quat[ids.target_mocap]])
+    obs = jnp.concatenate([q, wq, tgt])
+    if env.config.observation == "rich":
+        ee = phys.sensordata[ids.sensor_ee_pos : ids.sensor_ee_pos + 3]
+        qd = phys.qvel[jnp.array(ids.arm_dof)]
+        grasped = jnp.any(phys.eq_active[jnp.array(ids.weld_eqs)]).astype(obs.dtype)[None]
+        obs = jnp.concatenate([obs, qd, ee, _grasp_point(env, phys) - ee, tgt[:3] - wq[:3], grasped])
+    return _f32(obs)
+
+
+def _grasp_point(env: Env, phys) -> jax.Array:
+    ids, c = env.scene.ids, env.consts
+    wpos = phys.qpos[ids.window_qpos : ids.window_qpos + 3]
+    wquat = phys.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
+    return wpos + geometry.quat_rotate(wquat, jnp.array([0.0, 0.0, c.window_half[2]], wpos.dtype))
+
+
+def arm_window_distance(env: Env, phys) -> jax.Array:
+    """Signed distance between the arm (links 1-7 and the base, not the tool) and the window."""
+    ids, c = env.scene.ids, env.consts
+    sd = phys.sensordata
+    lpos = jnp.stack([sd[a : a + 3] for a in ids.sensor_link_pos])
+    lquat = jnp.stack([sd[a : a + 4] for a in ids.sensor_link_quat])
+    seg_a = lpos + geometry.quat_rotate(lquat, jnp.asarray(c.seg_a, lpos.dtype))
+    seg_b = lpos + geometry.quat_rotate(lquat, jnp.asarray(c.seg_b, lpos.dtype))
+    base = jnp.asarray(c.base_center, lpos.dtype)[None]
+    seg_a = jnp.concatenate([seg_a, base])
+    seg_b = jnp.concatenate([seg_b, base])
+    wpos = phys.qpos[ids.window_qpos : ids.window_qpos + 3]
+    wquat = phys.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
+    wquat = wquat / jnp.linalg.norm(wquat)
+    return geometry.capsules_box_distance(
+        seg_a, seg_b, jnp.asarray(c.radius, lpos.dtype), wpos, wquat, jnp.asarray(c.window_half, lpos.dtype)
+    )
+
+
+def reset(env: Env, key: jax.Array) -> EnvState:
+    """A fresh random start: window and target poses and joint angles jittered around the defaults."""
+    cfg, c, ids = env.config, env.consts, env.scene.ids
+    k_joint, k_wxy, k_wyaw, k_txyz, k_tyaw, k_next = jax.random.split(key, 6)
+    u = lambda k, shape, r: jax.random.uniform(k, shape, jnp.float32, -r, r)  # noqa: E731
+    q = jnp.clip(_f32(c.start_qpos) + u(k_joint, (7,), cfg.joint_noise), -c.joint_limits, c.joint_limits)
+    wpos = _f32(c.window_pos).at[:2].add(u(k_wxy, (2,), cfg.window_xy_range))
+    wquat = geometry.quat_mul(geometry.yaw_quat(u(k_wyaw, (), cfg.window_yaw_range)), _f32(c.window_quat))
+    tpos = _f32(c.target_pos) + u(k_txyz, (3,), cfg.target_xyz_range)
+    tquat = geometry.quat_mul(geometry.yaw_quat(u(k_tyaw, (), cfg.target_yaw_range)), _f32(c.target_quat))
+
+    m = env.scene.mj_model
+    qpos = jnp.zeros((m.nq,), jnp.float32).at[jnp.array(ids.arm_qpos)].set(q)
+    qpos = qpos.at[ids.window_qpos : ids.window_qpos + 3].set(wpos)
+    qpos = qpos.at[ids.window_qpos + 3 : ids.window_qpos + 7].set(wquat)
+    mocap_pos = jnp.zeros((m.nmocap, 3), jnp.float32).at[ids.target_mocap].set(tpos)
+    mocap_quat = jnp.zeros((m.nmocap, 4), jnp.float32).at[ids.target_mocap].set(tquat)
+    phys = env.physics.init(
+        qpos, jnp.zeros((m.nv,), jnp.float32), q, jnp.zeros((m.neq,), bool), mocap_pos, mocap_quat
+    )
+    obs = observe(env, phys)
+    false = jnp.zeros((), bool)
+    return EnvState(
+        physics=phys,
+        obs=obs,
+        reward=jnp.zeros((), jnp.float32),
+        done=false,
+        truncated=false,
+        terminal_obs=obs,
+        step=jnp.zeros((), jnp.int32),
+        task=_task0(),
+        key=k_next,
+        nonfinite=jnp.zeros((), jnp.int32),
+    )
+
+
+def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
+    """One control step (``substeps`` physics steps) without auto-reset.
+
+    Args:
+      action: f32[7] in [-1, 1]: the change of each joint target in units of its per-step maximum
+        (the joint's speed limit times the control period times ``action_scale``).
+    """
+    cfg, c, ids = env.config, env.consts, env.scene.ids
+    phys = state.physics
+    action = jnp.clip(jnp.nan_to_num(_f32(action)), -1.0, 1.0)
+    lim = _f32(c.joint_limits)
+    ctrl = jnp.clip(phys.ctrl + action * _f32(c.max_delta), -lim, lim)
+    grasped = state.task.grasped
+    with jax.named_scope("env/physics"):
+        new = env.physics.step(phys, ctrl, phys.eq_active)
+
+    with jax.named_scope("env/task"):
+        ee = new.sensordata[ids.sensor_ee_pos : ids.sensor_ee_pos + 3]
+        grasp_dist = jnp.linalg.norm(ee - _grasp_point(env, new))
+        wpos = new.qpos[ids.window_qpos : ids.window_qpos + 3]
+        wquat = new.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
+        tpos, tquat = new.mocap_pos[ids.target_mocap], new.mocap_quat[ids.target_mocap]
+        pos_err = jnp.linalg.norm(wpos - tpos)
+        rot_err = geometry.panel_angle(wquat, tquat)
+        collided = arm_window_distance(env, new) < cfg.collision_margin
+        picked = ~grasped & (grasp_dist < cfg.pickup_threshold)
+        installed = grasped & (pos_err < cfg.install_pos_tol) & (rot_err < cfg.install_rot_tol)
+        event = picked | installed | collided
+        reward = cfg.pickup_reward * picked + cfg.install_reward * installed + cfg.collision_reward * collided
+        reward = jnp.where(event, reward, cfg.step_penalty)
+        reward = reward - cfg.shaping_ee_to_window * jnp.where(grasped, 0.0, grasp_dist)
+        reward = reward - cfg.shaping_window_to_target * jnp.where(grasped, pos_err, 0.0)
+        terminated = installed | collided
+        steps = state.step + 1
+        truncated = (steps >= cfg.max_steps) & ~terminated
+
+    # The nearer weld switches on for the next control step; the window's weight loads the arm then.
+    tool_quat = new.sensordata[ids.sensor_ee_quat : ids.sensor_ee_quat + 4]
+    rel = geometry.quat_mul(geometry.quat_conj(tool_quat), wquat)
+    along = jnp.abs(rel[1]) >= jnp.abs(rel[2])  # |<rel, (0,1,0,0)>| vs |<rel, (0,0,1,0)>|
+    weld = jnp.array(ids.weld_eqs)
+    eq = new.eq_active.at[weld].set(new.eq_active[weld] | (picked & jnp.stack([along, ~along])))
+    new = new.replace(eq_active=eq)
+    obs = observe(env, new)
+    # A non-finite state never reaches the learner: the episode is cut (truncated) at the last finite
+    # observation and counted; the auto-reset starts a fresh one.
+    finite = jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel)) & jnp.all(jnp.isfinite(obs))
+    obs = jnp.where(finite, obs, state.obs)
+    reward = jnp.where(finite, reward, cfg.step_penalty).astype(jnp.float32)
+    done = jnp.where(finite, terminated | truncated, True)
+    task = TaskState(
+        grasped=grasped | picked,
+        installed=state.task.installed | installed,
+        collided=state.task.collided | collided,
+        picked_reward_given=state.task.picked_reward_given | picked,
+    )
+    return EnvState(
+        physics=new,
+        obs=obs,
+        reward=reward,
+        done=done,
+        truncated=jnp.where(finite, truncated, True),
+        terminal_obs=obs,
+        step=steps,
+        task=task,
+        key=state.key,
+        nonfinite=state.nonfinite + (~finite).astype(jnp.int32),
+    )
+
+
+def step_autoreset(env: Env, state: EnvState, action: jax.Array) -> EnvState:
+    """``step``, then a finished episode restarts from a fresh random start (a new key each time).
+
+    The returned state describes the new episode, with ``done``, ``truncated``, ``reward`` and
+    ``terminal_obs`` of the step that ended the old one.
+    """
+    nxt = step(env, state, action)
+    key_reset, key_next = jax.random.split(nxt.key)
+    fresh = reset(env, key_reset)
+    # Every physics field is replaced (a non-finite env's NaNs included), never blended.
+    pick = lambda a, b: jnp.where(nxt.done, a, b)  # noqa: E731
+    return nxt.replace(
+        physics=jax.tree.map(pick, fresh.physics, nxt.physics),
+        obs=pick(fresh.obs, nxt.obs),
+        step=pick(fresh.step, nxt.step),
+        task=jax.tree.map(pick, fresh.task, nxt.task),
+        key=key_next,
+    )

@@ -1,0 +1,149 @@
+"""C MuJoCo backend: threaded ``mujoco.rollout`` over the batch, reached through ``jax.pure_callback``.
+
+One host call per control step advances every environment of the (possibly nested) vmap batch by
+``substeps`` physics steps, so the rest of the program (environment, learner) stays one jitted JAX
+program on either backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import rollout
+
+_CONTROL_SPEC = (
+    mujoco.mjtState.mjSTATE_CTRL
+    | mujoco.mjtState.mjSTATE_EQ_ACTIVE
+    | mujoco.mjtState.mjSTATE_MOCAP_POS
+    | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+)
+_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@struct.dataclass
+class CState:
+    """The C backend's physics state of one environment (same field names as ``mjx.Data``)."""
+
+    time: jax.Array  # f64[] or f32[]
+    qpos: jax.Array  # [nq]
+    qvel: jax.Array  # [nv]
+    ctrl: jax.Array  # [nu]
+    eq_active: jax.Array  # bool[neq]
+    mocap_pos: jax.Array  # [nmocap, 3]
+    mocap_quat: jax.Array  # [nmocap, 4]
+    sensordata: jax.Array  # [nsensordata], computed inside the last substep (before its integration)
+
+
+class _Host:
+    """Host-side resources: per-thread MjData and the rollout thread pool."""
+
+    def __init__(self, mj_model: mujoco.MjModel, substeps: int, nthread: int):
+        self.model = mj_model
+        self.substeps = substeps
+        self.nthread = nthread
+        self.datas = [mujoco.MjData(mj_model) for _ in range(nthread)]
+        self.pool = rollout.Rollout(nthread=nthread) if nthread > 1 else None
+        nstate = mujoco.mj_stateSize(mj_model, _STATE_SPEC)
+        if nstate != 1 + mj_model.nq + mj_model.nv:
+            raise NotImplementedError(
+                f"C backend expects a full physics state of time, qpos, qvel; model has {nstate} entries"
+            )
+
+    def __call__(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        m = self.model
+        time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat = map(
+            np.asarray, (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+        )
+        batch = qpos.shape[:-1]
+        n = int(np.prod(batch)) if batch else 1
+        state = np.concatenate(
+            [np.reshape(time, (n, 1)), np.reshape(qpos, (n, m.nq)), np.reshape(qvel, (n, m.nv))], axis=1
+        ).astype(np.float64)
+        control = np.concatenate(
+            [
+                np.reshape(ctrl, (n, m.nu)),
+                np.reshape(eq_active, (n, m.neq)).astype(np.float64),
+                np.reshape(mocap_pos, (n, 3 * m.nmocap)),
+                np.reshape(mocap_quat, (n, 4 * m.nmocap)),
+            ],
+            axis=1,
+        ).astype(np.float64)[:, None, :]
+        if self.pool is not None:
+            out_state, out_sensor = self.pool.rollout(
+                m, self.datas, state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
+            )
+        else:
+            out_state, out_sensor = rollout.rollout(
+                m, self.datas[0], state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
+            )
+        last = out_state[:, -1]
+        dtype = qpos.dtype
+        return (
+            np.reshape(last[:, 0], batch).astype(np.asarray(time).dtype),
+            np.reshape(last[:, 1 : 1 + m.nq], batch + (m.nq,)).astype(dtype),
+            np.reshape(last[:, 1 + m.nq :], batch + (m.nv,)).astype(dtype),
+            np.reshape(out_sensor[:, -1], batch + (m.nsensordata,)).astype(dtype),
+        )
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CPhysics:
+    name = "c"
+    mj_model: mujoco.MjModel
+    substeps: int
+    host: _Host
+
+    @classmethod
+    def create(cls, mj_model: mujoco.MjModel, substeps: int, nthread: int | None = None) -> CPhysics:
+        nthread = nthread or os.cpu_count() or 1
+        return cls(mj_model=mj_model, substeps=substeps, host=_Host(mj_model, substeps, nthread))
+
+    def init(self, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -> CState:
+        f = jnp.asarray(qpos).dtype if jnp.issubdtype(jnp.asarray(qpos).dtype, jnp.floating) else jnp.float32
+        return CState(
+            time=jnp.zeros((), f),
+            qpos=jnp.asarray(qpos, f),
+            qvel=jnp.asarray(qvel, f),
+            ctrl=jnp.asarray(ctrl, f),
+            eq_active=jnp.asarray(eq_active, bool),
+            mocap_pos=jnp.asarray(mocap_pos, f),
+            mocap_quat=jnp.asarray(mocap_quat, f),
+            sensordata=jnp.zeros((self.mj_model.nsensordata,), f),
+        )
+
+    def step(self, state: CState, ctrl: jax.Array, eq_active: jax.Array) -> CState:
+        ctrl = ctrl.astype(state.ctrl.dtype)
+        eq_active = eq_active.astype(bool)
+        shapes = (
+            jax.ShapeDtypeStruct(state.time.shape, state.time.dtype),
+            jax.ShapeDtypeStruct(state.qpos.shape, state.qpos.dtype),
+            jax.ShapeDtypeStruct(state.qvel.shape, state.qvel.dtype),
+            jax.ShapeDtypeStruct(state.sensordata.shape, state.sensordata.dtype),
+        )
+        with jax.named_scope("physics/c_rollout"):
+            time, qpos, qvel, sensordata = jax.pure_callback(
+                self.host,
+                shapes,
+                state.time,
+                state.qpos,
+                state.qvel,
+                ctrl,
+                eq_active,
+                state.mocap_pos,
+                state.mocap_quat,
+                vmap_method="broadcast_all",
+            )
+        return state.replace(
+            time=time, qpos=qpos, qvel=qvel, ctrl=ctrl, eq_active=eq_active, sensordata=sensordata
+        )

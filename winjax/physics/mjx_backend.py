@@ -1,0 +1,53 @@
+"""MJX backend: mjx.step in a lax.scan over substeps."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MjxPhysics:
+    name = "mjx"
+    mj_model: mujoco.MjModel
+    model: mjx.Model
+    data0: mjx.Data
+    substeps: int
+    impl: str
+
+    @classmethod
+    def create(cls, mj_model: mujoco.MjModel, substeps: int, impl: str = "jax") -> MjxPhysics:
+        if impl not in ("jax", "warp"):
+            raise ValueError(f"MJX impl must be 'jax' or 'warp', got {impl!r}")
+        model = mjx.put_model(mj_model, impl=impl)
+        data0 = mjx.make_data(mj_model, impl=impl)
+        return cls(mj_model=mj_model, model=model, data0=data0, substeps=substeps, impl=impl)
+
+    def init(self, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -> mjx.Data:
+        f = jnp.float32 if self.data0.qpos.dtype == jnp.float32 else self.data0.qpos.dtype
+        return self.data0.replace(
+            qpos=jnp.asarray(qpos, f),
+            qvel=jnp.asarray(qvel, f),
+            ctrl=jnp.asarray(ctrl, f),
+            eq_active=jnp.asarray(eq_active, self.data0.eq_active.dtype),
+            mocap_pos=jnp.asarray(mocap_pos, f),
+            mocap_quat=jnp.asarray(mocap_quat, f),
+            qacc_warmstart=jnp.zeros_like(self.data0.qacc_warmstart),
+            time=jnp.zeros_like(self.data0.time),
+        )
+
+    def step(self, state: mjx.Data, ctrl: jax.Array, eq_active: jax.Array) -> mjx.Data:
+        state = state.replace(
+            ctrl=ctrl.astype(state.ctrl.dtype), eq_active=eq_active.astype(state.eq_active.dtype)
+        )
+
+        def substep(d, _):
+            return mjx.step(self.model, d), None
+
+        with jax.named_scope("physics/mjx_substeps"):
+            state, _ = jax.lax.scan(substep, state, None, length=self.substeps)
+        return state

@@ -1,0 +1,134 @@
+"""SceneConfig: every number of the construction site, checked at construction."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+Vec3 = tuple[float, float, float]
+
+# KUKA LBR iiwa 14 R820 facts (see the design notes, iiwa.md).
+IIWA_PAYLOAD_KG = 14.0
+IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
+IIWA_VELOCITY_LIMITS = (1.483529, 1.483529, 1.745329, 1.308996, 2.268928, 2.356194, 2.356194)
+IIWA_TORQUE_LIMITS = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+# Shoulder height and the reach of the flange from it (0.42 + 0.40 + 0.126 m).
+IIWA_SHOULDER_Z = 0.36
+IIWA_FLANGE_REACH = 0.946
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"SceneConfig.{name} must be a positive finite number, got {value!r}")
+
+
+def _nonnegative(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"SceneConfig.{name} must be >= 0 and finite, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneConfig:
+    """The construction site: arm, window, target opening, props, servos and solver.
+
+    Lengths in metres, angles in radians, masses in kg, times in seconds. The window lies flat on
+    the ground (its local z up); the target opening stands in a wall whose normal is the target
+    frame's z axis, so the window is installed standing up.
+    """
+
+    # Arm start pose (the paper: joint 4 = 1.57, joint 6 = -1.57, others 0).
+    start_qpos: tuple[float, ...] = (0.0, 0.0, 0.0, 1.57, 0.0, -1.57, 0.0)
+    # Position servos: stiffness [N m/rad] and damping [N m s/rad] per joint.
+    servo_kp: tuple[float, ...] = (4000.0, 4000.0, 2000.0, 2000.0, 1000.0, 500.0, 500.0)
+    servo_kv: tuple[float, ...] = (400.0, 400.0, 200.0, 200.0, 100.0, 50.0, 50.0)
+    # Reflected motor inertia; it keeps stiff servos on light distal links stable at 240 Hz.
+    armature: tuple[float, ...] = (0.4, 0.4, 0.2, 0.2, 0.1, 0.05, 0.05)
+    gravity_compensation: bool = True  # body gravcomp on the arm links: servos don't sag
+    tool_length: float = 0.10  # flange to suction-plate face
+
+    # Window panel (a box, local z = its thickness).
+    window_size: Vec3 = (0.6, 0.5, 0.04)
+    window_mass: float = 8.0
+    window_pos: Vec3 = (-0.50, 0.0, 0.02)  # centre, on the ground, under the start pose's tool
+    window_yaw: float = 0.0
+
+    # Target opening: the installed window's centre and orientation (wxyz). The default stands the
+    # window up in a wall facing the robot: local x up, local z (normal) along world +x. It is the
+    # pose the welded window takes at q = (0, -0.43, 0, 1.76, 0, 0.60, 0), about 60 control steps
+    # from the start pose at the joints' speed limits.
+    target_pos: Vec3 = (-0.746, 0.0, 0.506)
+    target_quat: tuple[float, float, float, float] = (0.0, 0.70710678, 0.0, 0.70710678)
+    frame_clearance: float = 0.05  # gap between window and frame on each side
+    frame_width: float = 0.08
+    frame_depth: float = 0.10
+
+    # Site props (static): traffic cones and wood planks, placed away from the arm's paths.
+    cone_positions: tuple[Vec3, ...] = ((-1.15, -0.75, 0.0), (-1.2, 0.75, 0.0), (0.45, 0.9, 0.0))
+    plank_positions: tuple[Vec3, ...] = ((-0.35, -0.95, 0.0), (0.65, -0.6, 0.0))
+
+    # Simulation.
+    physics_dt: float = 1.0 / 240.0
+    control_dt: float = 1.0 / 60.0
+    solver_iterations: int = 4
+    solver_ls_iterations: int = 8
+    weld_solref: tuple[float, float] = (0.02, 1.0)
+
+    def __post_init__(self):
+        if len(self.start_qpos) != 7:
+            raise ValueError(f"SceneConfig.start_qpos needs 7 joint angles, got {len(self.start_qpos)}")
+        for j, (q, lim) in enumerate(zip(self.start_qpos, IIWA_JOINT_LIMITS)):
+            if not abs(q) <= lim:
+                raise ValueError(
+                    f"SceneConfig.start_qpos[{j}] = {q} is outside joint {j + 1}'s range [-{lim}, {lim}]"
+                )
+        for name in ("servo_kp", "servo_kv", "armature"):
+            values = getattr(self, name)
+            if len(values) != 7:
+                raise ValueError(f"SceneConfig.{name} needs 7 values, got {len(values)}")
+            for j, v in enumerate(values):
+                (_positive if name == "servo_kp" else _nonnegative)(f"{name}[{j}]", v)
+        for j, s in enumerate(self.window_size):
+            _positive(f"window_size[{j}]", s)
+        _positive("window_mass", self.window_mass)
+        if self.window_mass > IIWA_PAYLOAD_KG:
+            raise ValueError(
+                f"SceneConfig.window_mass = {self.window_mass} kg exceeds the iiwa 14's payload; "
+                f"allowed (0, {IIWA_PAYLOAD_KG}]"
+            )
+        for name in ("tool_length", "frame_width", "frame_depth", "physics_dt", "control_dt"):
+            _positive(name, getattr(self, name))
+        _nonnegative("frame_clearance", self.frame_clearance)
+        ratio = self.control_dt / self.physics_dt
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(
+                f"SceneConfig.control_dt ({self.control_dt}) must be a whole multiple of physics_dt "
+                f"({self.physics_dt}); found ratio {ratio:.4f}"
+            )
+        if self.solver_iterations < 1 or self.solver_ls_iterations < 1:
+            raise ValueError(
+                "SceneConfig.solver_iterations and solver_ls_iterations must be >= 1, got "
+                f"{self.solver_iterations}, {self.solver_ls_iterations}"
+            )
+        qn = math.sqrt(sum(v * v for v in self.target_quat))
+        if len(self.target_quat) != 4 or not qn > 1e-6:
+            raise ValueError(
+                f"SceneConfig.target_quat must be a non-zero quaternion (w, x, y, z), got {self.target_quat!r}"
+            )
+        reach = IIWA_FLANGE_REACH + self.tool_length
+        for name, pos in (("window_pos", self.window_pos), ("target_pos", self.target_pos)):
+            d = math.dist(pos, (0.0, 0.0, IIWA_SHOULDER_Z))
+            if d > reach:
+                raise ValueError(
+                    f"SceneConfig.{name} = {pos} is {d:.3f} m from the shoulder: out of reach; "
+                    f"allowed <= {reach:.3f} m"
+                )
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return int(round(self.control_dt / self.physics_dt))
+
+    @property
+    def max_joint_delta(self) -> tuple[float, ...]:
+        """Largest joint change per control step allowed by the iiwa's velocity limits [rad]."""
+        return tuple(v * self.control_dt for v in IIWA_VELOCITY_LIMITS)
