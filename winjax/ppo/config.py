@@ -1,0 +1,236 @@
+"""PPO configuration: static structure (`PPOConfig`) apart from sweepable numbers (`HParams`).
+
+The split answers "what can I sweep?" from the types alone. Every field of `PPOConfig` changes the shape
+or the structure of the compiled program, so changing it recompiles and it cannot be vmapped. Every field
+of `HParams` is a ``jax.Array`` scalar, so a stacked `HParams` (see `stack_hparams`) can be vmapped
+together with the PRNG key: ``jax.jit(jax.vmap(train))(keys, stacked_hparams)`` runs one program for many
+seeds and settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+PolicyKind = Literal["gaussian", "tanh"]
+_ACTIVATIONS = ("tanh", "relu", "elu", "swish")
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Static structure of a PPO run (hashable; any change recompiles).
+
+    Attributes:
+        num_envs: environments stepped in parallel (vmapped) during the rollout.
+        unroll_length: control steps per environment per update; one update's batch has
+            ``num_envs * unroll_length`` rows.
+        num_minibatches: minibatches per epoch; must divide the batch size.
+        num_epochs: passes over the batch per update.
+        num_updates: updates in one `make_train` run (the length of its outer ``lax.scan``).
+        policy_hidden: hidden layer widths of the policy MLP.
+        value_hidden: hidden layer widths of the value MLP.
+        activation: hidden activation, one of ``tanh``, ``relu``, ``elu``, ``swish``.
+        policy: ``gaussian`` (diagonal Gaussian with state-independent log std, actions clipped to
+            [-1, 1] before the env) or ``tanh`` (the Gaussian sample squashed by tanh).
+        normalize_obs: normalise observations with running statistics (`winjax.ppo.normalize`).
+        normalize_advantage: standardise advantages over each update's whole batch (demo rows included,
+            as the paper's buffer does).
+        clip_value: clip the value loss around the stored value (``HParams.value_clip_eps``).
+        target_kl: if set, stop an update's remaining minibatch steps once the approximate KL of the
+            agent rows exceeds ``1.5 * target_kl`` (Spinning Up's rule). ``None`` disables it.
+        demo_slot: rows of each update's batch reserved for demonstrations (0: no slot). The slot is the
+            tail of the env-major batch; it holds agent rows whenever no demo row is active there.
+        demo_strategy: how demo rows get their stored fields (a key of `winjax.ppo.demo.STRATEGIES`).
+        adam_eps: Adam's epsilon.
+        obs_clip: normalised observations are clipped to ``[-obs_clip, obs_clip]``.
+    """
+
+    num_envs: int = 64
+    unroll_length: int = 16
+    num_minibatches: int = 4
+    num_epochs: int = 4
+    num_updates: int = 100
+    policy_hidden: tuple[int, ...] = (64, 64)
+    value_hidden: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    policy: PolicyKind = "gaussian"
+    normalize_obs: bool = True
+    normalize_advantage: bool = True
+    clip_value: bool = False
+    target_kl: float | None = None
+    demo_slot: int = 0
+    demo_strategy: str = "paper"
+    adam_eps: float = 1e-5
+    obs_clip: float = 10.0
+
+    def __post_init__(self):
+        if self.batch_size % self.num_minibatches:
+            raise ValueError(
+                f"num_envs * unroll_length = {self.batch_size} is not divisible by "
+                f"num_minibatches = {self.num_minibatches}"
+            )
+        if not 0 <= self.demo_slot <= self.batch_size:
+            raise ValueError(f"demo_slot = {self.demo_slot} must lie in [0, {self.batch_size}]")
+        if self.policy not in ("gaussian", "tanh"):
+            raise ValueError(f"policy must be 'gaussian' or 'tanh', got {self.policy!r}")
+        if self.activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {self.activation!r}")
+        # Tuples keep the config hashable even when a caller passes lists.
+        object.__setattr__(self, "policy_hidden", tuple(self.policy_hidden))
+        object.__setattr__(self, "value_hidden", tuple(self.value_hidden))
+
+    @property
+    def batch_size(self) -> int:
+        """Rows in one update's batch: ``num_envs * unroll_length``."""
+        return self.num_envs * self.unroll_length
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.batch_size // self.num_minibatches
+
+    @property
+    def env_steps_per_update(self) -> int:
+        """Environment steps simulated per update (slot rows included: they are simulated either way).
+
+        Host code computes exact totals as ``int(update_idx) * env_steps_per_update``; a device int32
+        counter would wrap at 2**31 steps, which a GPU run reaches in under an hour.
+        """
+        return self.batch_size
+
+    @classmethod
+    def paper(cls, **overrides) -> PPOConfig:
+        """The paper's batch shape, which follows Spinning Up's PPO defaults.
+
+        One environment, 4000 steps per update ("epoch"), (64, 64) tanh MLPs, full-batch gradient
+        steps repeated 80 times with early stopping at a KL of 0.01, advantages standardised, no
+        observation normalisation, and a demo slot of 2000 rows (half the buffer; the paper gives no
+        number). Unlike Spinning Up, the KL stop also ends the value steps of that update.
+        """
+        fields = dict(
+            num_envs=1,
+            unroll_length=4000,
+            num_minibatches=1,
+            num_epochs=80,
+            policy_hidden=(64, 64),
+            value_hidden=(64, 64),
+            activation="tanh",
+            policy="gaussian",
+            normalize_obs=False,
+            normalize_advantage=True,
+            clip_value=False,
+            target_kl=0.01,
+            demo_slot=2000,
+            demo_strategy="paper",
+            adam_eps=1e-8,
+        )
+        fields.update(overrides)
+        return cls(**fields)
+
+
+@struct.dataclass
+class HParams:
+    """Hyperparameters that may be swept in one compiled program (all f32/i32 scalars).
+
+    Build with `HParams.create` (which fixes dtypes, so that no value recompiles) and stack several with
+    `stack_hparams` to vmap over them.
+
+    Attributes:
+        policy_lr: Adam step size of the policy network.
+        value_lr: Adam step size of the value network.
+        clip_eps: PPO ratio clip ε.
+        value_clip_eps: clip range of the value update when ``PPOConfig.clip_value``.
+        gamma: discount factor γ.
+        gae_lambda: GAE λ.
+        ent_coef: entropy bonus coefficient.
+        vf_coef: value loss coefficient (the networks are separate and Adam is scale-free, so it only
+            matters through gradient clipping; kept for parity with the usual PPO loss).
+        max_grad_norm: global-norm gradient clip, applied per network (``inf`` disables it).
+        init_log_std: initial log standard deviation of the Gaussian policy.
+        demo_updates: N, the number of first updates whose slot holds demonstrations (0: mode M1).
+        demo_fraction: fraction of the demo slot filled with demo rows while active (1: the whole slot).
+        demo_index: which demonstration of the `DemoSet` feeds the slot.
+    """
+
+    policy_lr: jax.Array
+    value_lr: jax.Array
+    clip_eps: jax.Array
+    value_clip_eps: jax.Array
+    gamma: jax.Array
+    gae_lambda: jax.Array
+    ent_coef: jax.Array
+    vf_coef: jax.Array
+    max_grad_norm: jax.Array
+    init_log_std: jax.Array
+    demo_updates: jax.Array
+    demo_fraction: jax.Array
+    demo_index: jax.Array
+
+    @classmethod
+    def create(
+        cls,
+        *,
+        policy_lr: float = 3e-4,
+        value_lr: float = 1e-3,
+        clip_eps: float = 0.2,
+        value_clip_eps: float = 0.2,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.95,
+        ent_coef: float = 0.0,
+        vf_coef: float = 0.5,
+        max_grad_norm: float = 0.5,
+        init_log_std: float = -0.5,
+        demo_updates: int = 0,
+        demo_fraction: float = 1.0,
+        demo_index: int = 0,
+    ) -> HParams:
+        """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index)."""
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        i32 = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
+        return cls(
+            policy_lr=f32(policy_lr),
+            value_lr=f32(value_lr),
+            clip_eps=f32(clip_eps),
+            value_clip_eps=f32(value_clip_eps),
+            gamma=f32(gamma),
+            gae_lambda=f32(gae_lambda),
+            ent_coef=f32(ent_coef),
+            vf_coef=f32(vf_coef),
+            max_grad_norm=f32(max_grad_norm),
+            init_log_std=f32(init_log_std),
+            demo_updates=i32(demo_updates),
+            demo_fraction=f32(demo_fraction),
+            demo_index=i32(demo_index),
+        )
+
+    @classmethod
+    def paper(cls, **overrides) -> HParams:
+        """Spinning Up's PPO defaults, which the paper's pseudo-code follows, and N = 20 demo updates.
+
+        The paper reports γ = 0.99 and "the first 20 epochs" with demonstrations; the rest is Spinning
+        Up's: policy lr 3e-4, value lr 1e-3, clip 0.2, λ = 0.97, log std -0.5, no entropy bonus and no
+        gradient clipping.
+        """
+        fields = dict(
+            policy_lr=3e-4,
+            value_lr=1e-3,
+            clip_eps=0.2,
+            gamma=0.99,
+            gae_lambda=0.97,
+            ent_coef=0.0,
+            vf_coef=1.0,
+            max_grad_norm=math.inf,
+            init_log_std=-0.5,
+            demo_updates=20,
+        )
+        fields.update(overrides)
+        return cls.create(**fields)
+
+
+def stack_hparams(hparams: list[HParams]) -> HParams:
+    """Stacks several `HParams` along a new leading axis, to vmap over settings."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *hparams)

@@ -1,0 +1,267 @@
+"""Probe environments whose optimal values or actions are known in closed form.
+
+Each probe isolates one part of the learner (after the probes of rejax's tests and Andy Jones's "Debugging
+RL"): value fitting, observation dependence, discounting, action dependence, credit assignment across a
+step, and bootstrapping through truncation. All satisfy `winjax.types.Env` with pure single-env
+``reset`` and ``step`` that auto-reset like the real env. ``test_obs`` lists the distinct observations,
+``optimal_value(gamma)`` the true values there, and ``optimal_action()`` the optimal deterministic
+actions (for probes where the action matters).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from winjax.types import EnvState
+
+
+@struct.dataclass
+class ProbeState:
+    """Internal state of a probe (``EnvState.physics``).
+
+    Attributes:
+        context: f32[]: a per-episode random sign, or the first action (delayed probe).
+    """
+
+    context: jax.Array
+
+
+def _state(obs, context, key, step=0) -> EnvState:
+    obs = jnp.asarray(obs, jnp.float32)
+    return EnvState(
+        physics=ProbeState(context=jnp.asarray(context, jnp.float32)),
+        obs=obs,
+        reward=jnp.zeros((), jnp.float32),
+        done=jnp.zeros((), bool),
+        truncated=jnp.zeros((), bool),
+        terminal_obs=obs,
+        step=jnp.asarray(step, jnp.int32),
+        task=None,
+        key=key,
+        nonfinite=jnp.zeros((), jnp.int32),
+    )
+
+
+def _advance(env, state: EnvState, obs, context, reward, terminated, time_limit=None) -> EnvState:
+    """The stepped state, auto-reset if the episode ended (``terminal_obs`` keeps its last obs)."""
+    step = state.step + 1
+    terminated = jnp.asarray(terminated, bool)
+    truncated = jnp.zeros((), bool) if time_limit is None else (step >= time_limit) & ~terminated
+    done = terminated | truncated
+    key_reset, key_next = jax.random.split(state.key)
+    fresh = env.reset(key_reset)
+    obs = jnp.asarray(obs, jnp.float32)
+    pick = lambda a, b: jnp.where(done, a, b)  # noqa: E731
+    return EnvState(
+        physics=ProbeState(context=pick(fresh.physics.context, jnp.asarray(context, jnp.float32))),
+        obs=pick(fresh.obs, obs),
+        reward=jnp.asarray(reward, jnp.float32),
+        done=done,
+        truncated=truncated,
+        terminal_obs=obs,
+        step=jnp.where(done, 0, step),
+        task=None,
+        key=key_next,
+        nonfinite=state.nonfinite,
+    )
+
+
+def _random_sign(key: jax.Array) -> jax.Array:
+    return jnp.where(jax.random.bernoulli(key), 1.0, -1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantRewardProbe:
+    """One step, constant obs, reward 1: V = 1 (tests value fitting)."""
+
+    observation_size: int = 1
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return _state(jnp.ones(1), 0.0, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        return _advance(self, state, jnp.ones(1), 0.0, 1.0, True)
+
+    test_obs = property(lambda self: jnp.ones((1, 1)))
+
+    def optimal_value(self, gamma: float) -> jax.Array:
+        return jnp.ones(1)
+
+
+@dataclasses.dataclass(frozen=True)
+class ObsRewardProbe:
+    """One step, obs ±1 at random, reward = obs: V(o) = o (tests that the critic reads the obs)."""
+
+    observation_size: int = 1
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        key_sign, key_state = jax.random.split(key)
+        sign = _random_sign(key_sign)
+        return _state(sign[None], sign, key_state)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        sign = state.physics.context
+        return _advance(self, state, state.obs, sign, sign, True)
+
+    test_obs = property(lambda self: jnp.array([[-1.0], [1.0]]))
+
+    def optimal_value(self, gamma: float) -> jax.Array:
+        return jnp.array([-1.0, 1.0])
+
+
+@dataclasses.dataclass(frozen=True)
+class TwoStepProbe:
+    """Two steps, obs = one-hot step, reward 1 only at the second: V = (γ, 1) (tests discounting)."""
+
+    observation_size: int = 2
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return _state(jnp.array([1.0, 0.0]), 0.0, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        second = state.step == 1
+        return _advance(self, state, jnp.array([0.0, 1.0]), 0.0, second.astype(jnp.float32), second)
+
+    test_obs = property(lambda self: jnp.eye(2))
+
+    def optimal_value(self, gamma: float) -> jax.Array:
+        return jnp.array([gamma, 1.0])
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionRewardProbe:
+    """One step, constant obs, reward ``1 - (a - target)^2``: the optimal action is ``target``."""
+
+    target: float = 0.5
+    observation_size: int = 1
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return _state(jnp.ones(1), 0.0, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        reward = 1.0 - jnp.sum(jnp.square(action - self.target))
+        return _advance(self, state, jnp.ones(1), 0.0, reward, True)
+
+    test_obs = property(lambda self: jnp.ones((1, 1)))
+
+    def optimal_action(self) -> jax.Array:
+        return jnp.full((1, 1), self.target)
+
+
+@dataclasses.dataclass(frozen=True)
+class ObsActionProbe:
+    """One step, obs ±1, reward ``1 - (a - scale * o)^2``: the optimal action is ``scale * o``."""
+
+    scale: float = 0.5
+    observation_size: int = 1
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        key_sign, key_state = jax.random.split(key)
+        sign = _random_sign(key_sign)
+        return _state(sign[None], sign, key_state)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        sign = state.physics.context
+        reward = 1.0 - jnp.sum(jnp.square(action - self.scale * sign))
+        return _advance(self, state, state.obs, sign, reward, True)
+
+    test_obs = property(lambda self: jnp.array([[-1.0], [1.0]]))
+
+    def optimal_action(self) -> jax.Array:
+        return self.scale * self.test_obs
+
+
+@dataclasses.dataclass(frozen=True)
+class DelayedActionProbe:
+    """Two steps; the first action is paid for one step later, ``1 - (a_0 - target)^2``.
+
+    The obs is the one-hot step; the second action does not matter. Tests credit assignment through
+    the value of the intermediate state.
+    """
+
+    target: float = -0.5
+    observation_size: int = 2
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return _state(jnp.array([1.0, 0.0]), 0.0, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        second = state.step == 1
+        first_action = jnp.where(second, state.physics.context, action[0])
+        reward = jnp.where(second, 1.0 - jnp.square(first_action - self.target), 0.0)
+        return _advance(self, state, jnp.array([0.0, 1.0]), first_action, reward, second)
+
+    test_obs = property(lambda self: jnp.array([[1.0, 0.0]]))
+
+    def optimal_action(self) -> jax.Array:
+        return jnp.full((1, 1), self.target)
+
+
+@dataclasses.dataclass(frozen=True)
+class TruncationProbe:
+    """Constant obs, reward 1, never terminates, truncated after ``time_limit`` steps: V = 1/(1-γ).
+
+    The obs does not show the time, so only bootstrapping through the truncation from
+    V(terminal_obs) gives this value; a learner that treats the time limit as a termination learns
+    the mean over steps of ``(1 - γ^(L-t)) / (1 - γ)`` instead.
+    """
+
+    time_limit: int = 4
+    observation_size: int = 1
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return _state(jnp.ones(1), 0.0, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        return _advance(self, state, jnp.ones(1), 0.0, 1.0, False, self.time_limit)
+
+    test_obs = property(lambda self: jnp.ones((1, 1)))
+
+    def optimal_value(self, gamma: float) -> jax.Array:
+        return jnp.full((1,), 1.0 / (1.0 - gamma))
+
+    def value_if_truncation_terminates(self, gamma: float) -> float:
+        """What a learner that does not bootstrap through truncation converges to (for contrast)."""
+        steps = range(self.time_limit)
+        return sum((1.0 - gamma ** (self.time_limit - t)) / (1.0 - gamma) for t in steps) / len(steps)
+
+
+@dataclasses.dataclass(frozen=True)
+class NonFiniteProbe:
+    """Wraps a probe and injects NaN: into the reward of steps taken at episode step
+    ``reward_at``, and into the observation produced by the step taken at ``obs_at`` (``-1``: never).
+    """
+
+    base: TruncationProbe = TruncationProbe()
+    reward_at: int = 1
+    obs_at: int = -1
+
+    @property
+    def observation_size(self) -> int:
+        return self.base.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.base.action_size
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return self.base.reset(key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        nxt = self.base.step(state, action)
+        reward = jnp.where(state.step == self.reward_at, jnp.nan, nxt.reward)
+        poison = state.step == self.obs_at
+        terminal_obs = jnp.where(poison, jnp.nan, nxt.terminal_obs)
+        obs = jnp.where(poison & ~nxt.done, jnp.nan, nxt.obs)
+        return nxt.replace(reward=reward, obs=obs, terminal_obs=terminal_obs)
