@@ -1,0 +1,195 @@
+"""Environment throughput: control and physics steps/s against batch size, compile time apart.
+
+Compares, on the same model and machine:
+  * winjax's ``step`` (the whole task: actions, physics substeps, rewards, auto-reset) on a backend,
+  * bare ``mjx.step`` in a ``lax.scan`` (MJX backend) -> winjax's overhead,
+  * bare threaded ``mujoco.rollout`` (C backend) -> the cost of reaching it from JAX.
+
+Usage:
+  python benchmarks/env_throughput.py --backend c --batch 1 16 64 256
+  python benchmarks/env_throughput.py --backend mjx --impl jax --batch 1024 4096 16384
+Prints a table and writes JSON (device, versions, config, date) to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+# Before JAX starts: the legacy XLA:CPU fusion route keeps MJX usable on a CPU (see benchmarks/README.md).
+if "--xla-default" not in sys.argv:
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "mujoco-warp"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def device_info() -> dict:
+    d = jax.devices()[0]
+    return {
+        "platform": d.platform,
+        "device_kind": getattr(d, "device_kind", "cpu"),
+        "device_count": jax.device_count(),
+        "cpu_count": os.cpu_count(),
+        "host": platform.node(),
+    }
+
+
+def time_fn(fn, *args, reps: int):
+    """(compile seconds, best run seconds) of a jitted fn."""
+    t = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    compile_s = time.perf_counter() - t
+    jax.block_until_ready(compiled(*args))  # warm-up run
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        best = min(best, time.perf_counter() - t)
+    return compile_s, best
+
+
+def bench_winjax(env, batch: int, steps: int, reps: int) -> dict:
+    keys = jax.random.split(jax.random.key(0), batch)
+    state = jax.jit(jax.vmap(env.reset))(keys)
+
+    @jax.jit
+    def run(state, key):
+        def body(s, k):
+            a = jax.random.uniform(k, (batch, 7), minval=-1.0, maxval=1.0)
+            return jax.vmap(env.step)(s, a), None
+
+        return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
+
+    compile_s, run_s = time_fn(run, state, jax.random.key(1), reps=reps)
+    n = batch * steps
+    return {"compile_s": compile_s, "run_s": run_s, "control_steps_per_s": n / run_s,
+            "physics_steps_per_s": n * env.physics.substeps / run_s}
+
+
+def bench_bare_mjx(env, batch: int, steps: int, reps: int) -> dict:
+    from mujoco import mjx
+
+    phys = env.physics
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch)).physics
+    model = phys.model
+
+    @jax.jit
+    def run(d):
+        def body(d, _):
+            return jax.vmap(mjx.step, in_axes=(None, 0))(model, d), None
+
+        return jax.lax.scan(body, d, None, length=steps * phys.substeps)[0]
+
+    compile_s, run_s = time_fn(run, state, reps=reps)
+    n = batch * steps * phys.substeps
+    return {"compile_s": compile_s, "run_s": run_s, "physics_steps_per_s": n / run_s}
+
+
+def bench_bare_rollout(env, batch: int, steps: int, reps: int, per_control_step: bool) -> dict:
+    import mujoco
+    from mujoco import rollout
+
+    m = env.scene.mj_model
+    nthread = env.physics.host.nthread
+    d0 = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d0, 0)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    s0 = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d0, s0, spec)
+    state = np.tile(s0, (batch, 1))
+    ctrl = np.tile(d0.ctrl, (batch, 1))[:, None]
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    sub = env.physics.substeps
+    best = float("inf")
+    with rollout.Rollout(nthread=nthread) as pool:
+        for _ in range(reps + 1):
+            t = time.perf_counter()
+            if per_control_step:
+                for _ in range(steps):
+                    out, _ = pool.rollout(m, datas, state, ctrl, nstep=sub)
+                    state[:, :] = out[:, -1]
+            else:
+                pool.rollout(m, datas, state, ctrl, nstep=steps * sub)
+            best = min(best, time.perf_counter() - t)
+    return {"run_s": best, "physics_steps_per_s": batch * steps * sub / best, "nthread": nthread}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--backend", choices=("c", "mjx"), default="c")
+    p.add_argument("--impl", choices=("jax", "warp"), default="jax", help="MJX implementation")
+    p.add_argument("--batch", type=int, nargs="+", default=[1, 16, 64, 256])
+    p.add_argument("--steps", type=int, default=100, help="control steps per timed call")
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--no-bare", action="store_true", help="skip the bare mjx.step / rollout comparison")
+    p.add_argument("--xla-default", action="store_true", help="keep XLA's default CPU fusion emitters")
+    p.add_argument("--out", default=None, help="JSON results path")
+    args = p.parse_args(argv)
+
+    from winjax.env import EnvConfig, make_env
+
+    env = make_env(EnvConfig(backend=args.backend, mjx_impl=args.impl))
+    rows = []
+    for batch in args.batch:
+        row = {"batch": batch, "winjax": bench_winjax(env, batch, args.steps, args.reps)}
+        if not args.no_bare:
+            if args.backend == "mjx":
+                row["bare_mjx"] = bench_bare_mjx(env, batch, args.steps, args.reps)
+                row["overhead"] = row["bare_mjx"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
+            else:
+                row["bare_rollout_per_step"] = bench_bare_rollout(env, batch, args.steps, args.reps, True)
+                row["bare_rollout_one_call"] = bench_bare_rollout(env, batch, args.steps, args.reps, False)
+                row["vs_bare_one_call"] = (
+                    row["winjax"]["physics_steps_per_s"] / row["bare_rollout_one_call"]["physics_steps_per_s"]
+                )
+        rows.append(row)
+        w = row["winjax"]
+        extra = ""
+        if "overhead" in row:
+            extra = f"  bare mjx.step {row['bare_mjx']['physics_steps_per_s']:12,.0f} phys/s  overhead {100 * row['overhead']:+.1f}%"
+        if "vs_bare_one_call" in row:
+            extra = (f"  bare rollout {row['bare_rollout_one_call']['physics_steps_per_s']:10,.0f} phys/s "
+                     f"(per-step calls {row['bare_rollout_per_step']['physics_steps_per_s']:10,.0f})  "
+                     f"winjax/bare {row['vs_bare_one_call']:.2f}")
+        print(f"batch {batch:6d}  compile {w['compile_s']:6.1f}s  control {w['control_steps_per_s']:12,.0f}/s  "
+              f"physics {w['physics_steps_per_s']:12,.0f}/s{extra}", flush=True)
+
+    result = {
+        "benchmark": "env_throughput",
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "device": device_info(),
+        "versions": versions(),
+        "config": {"backend": env.backend, "impl": args.impl, "substeps": env.physics.substeps,
+                   "steps_per_call": args.steps, "reps": args.reps,
+                   "xla_flags": os.environ.get("XLA_FLAGS", ""),
+                   "solver_iterations": env.scene.config.solver_iterations,
+                   "ls_iterations": env.scene.config.solver_ls_iterations},
+        "rows": rows,
+    }
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=2)
+    return result
+
+
+if __name__ == "__main__":
+    main()

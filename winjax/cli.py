@@ -1,0 +1,83 @@
+"""The ``winjax`` command line. Environment variables are set here, in ``main``, never on import."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def _prepare_runtime() -> None:
+    # XLA:CPU's newer fusion emitters make MJX ~100x slower on a CPU (jax #33761); harmless on GPU.
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def cmd_render(args) -> int:
+    import imageio.v2 as imageio
+    import jax
+    import numpy as np
+
+    from winjax.env import EnvConfig, make_env
+    from winjax.viz import Renderer
+
+    env = make_env(EnvConfig(backend="c"))
+    state = env.reset(jax.random.key(args.seed))
+    with Renderer(env, args.height, args.width) as r:
+        frames = [r.frame(state, cam) for cam in args.cameras]
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)) or ".", exist_ok=True)
+    imageio.imwrite(args.out, np.concatenate(frames, axis=1))
+    print(f"wrote {args.out} ({', '.join(args.cameras)})")
+    return 0
+
+
+def cmd_bench_env(args) -> int:
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    import env_throughput
+
+    argv = ["--backend", args.backend, "--impl", args.impl, "--steps", str(args.steps), "--batch", *map(str, args.batch)]
+    if args.out:
+        argv += ["--out", args.out]
+    env_throughput.main(argv)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="winjax", description="Train a KUKA iiwa to pick up and install a window.",
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render the construction site to a PNG",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r.add_argument("--out", default="out/scene.png")
+    r.add_argument("--cameras", nargs="+", default=["overview", "closeup"])
+    r.add_argument("--height", type=int, default=480)
+    r.add_argument("--width", type=int, default=640)
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(fn=cmd_render)
+
+    b = sub.add_parser("bench", help="benchmarks", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    bsub = b.add_subparsers(dest="bench", required=True)
+    be = bsub.add_parser("env", help="environment steps/s against batch size",
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    be.add_argument("--backend", choices=("c", "mjx"), default="c")
+    be.add_argument("--impl", choices=("jax", "warp"), default="jax")
+    be.add_argument("--batch", type=int, nargs="+", default=[16, 64])
+    be.add_argument("--steps", type=int, default=100)
+    be.add_argument("--out", default=None)
+    be.set_defaults(fn=cmd_bench_env)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    _prepare_runtime()
+    try:
+        return args.fn(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"winjax: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

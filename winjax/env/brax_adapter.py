@@ -1,0 +1,76 @@
+"""A ``brax.envs.Env`` view of the window task, so brax's own PPO trains it unchanged.
+
+brax's training wrappers add the time limit (``episode_length``) and auto-reset, so the adapter
+steps without either; episodes it ends are terminations (installation or collision).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env as BraxEnv
+from brax.envs.base import State as BraxState
+
+from winjax.env import core
+
+
+class BraxWindowEnv(BraxEnv):
+    """Wraps a ``winjax.env.Env``; ``pipeline_state`` holds winjax's ``EnvState``."""
+
+    def __init__(self, env: core.Env):
+        self._env = env
+
+    @property
+    def winjax_env(self) -> core.Env:
+        return self._env
+
+    @property
+    def observation_size(self) -> int:
+        return self._env.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self._env.action_size
+
+    @property
+    def backend(self) -> str:
+        return self._env.backend
+
+    def _metrics(self, s):
+        t = s.task
+        return {
+            "picked": t.grasped.astype(jnp.float32),
+            "installed": t.installed.astype(jnp.float32),
+            "collided": t.collided.astype(jnp.float32),
+        }
+
+    def reset(self, rng: jax.Array) -> BraxState:
+        s = core.reset(self._env, rng)
+        return BraxState(pipeline_state=s, obs=s.obs, reward=s.reward, done=jnp.zeros((), jnp.float32),
+                         metrics=self._metrics(s))
+
+    def step(self, state: BraxState, action: jax.Array) -> BraxState:
+        s = core.step(self._env, state.pipeline_state, action)
+        # The time limit is brax's (EpisodeWrapper); here only the task ends an episode.
+        done = (s.done & ~s.truncated).astype(jnp.float32)
+        return state.replace(pipeline_state=s, obs=s.obs, reward=s.reward, done=done, metrics={**state.metrics, **self._metrics(s)})
+
+
+def install_brax_jax_shim() -> None:
+    """brax 0.14.2 calls ``jax.device_put_replicated``/``device_put_sharded``, gone from jax >= 0.10.
+
+    Adds single-process equivalents (stack along a new leading device axis) if they are missing. Called
+    only by code that runs brax's trainer, never on import.
+    """
+    if not hasattr(jax, "device_put_replicated"):
+
+        def device_put_replicated(x, devices):
+            return jax.tree.map(lambda a: jax.device_put(jnp.stack([jnp.asarray(a)] * len(devices))), x)
+
+        jax.device_put_replicated = device_put_replicated
+    if not hasattr(jax, "device_put_sharded"):
+
+        def device_put_sharded(xs, devices):
+            return jax.tree.map(lambda *a: jax.device_put(jnp.stack([jnp.asarray(v) for v in a])), *xs)
+
+        jax.device_put_sharded = device_put_sharded
