@@ -167,8 +167,8 @@ def reset(env: Env, key: jax.Array) -> EnvState:
     qpos = jnp.zeros((m.nq,), jnp.float32).at[jnp.array(ids.arm_qpos)].set(q)
     qpos = qpos.at[ids.window_qpos : ids.window_qpos + 3].set(wpos)
     qpos = qpos.at[ids.window_qpos + 3 : ids.window_qpos + 7].set(wquat)
-    mocap_pos = jnp.zeros((m.nmocap, 3), jnp.float32).at[ids.target_mocap].set(tpos)
-    mocap_quat = jnp.zeros((m.nmocap, 4), jnp.float32).at[ids.target_mocap].set(tquat)
+    mocap_pos = _f32(m.key_mpos[0].reshape(m.nmocap, 3)).at[ids.target_mocap].set(tpos)
+    mocap_quat = _f32(m.key_mquat[0].reshape(m.nmocap, 4)).at[ids.target_mocap].set(tquat)
     phys = env.physics.init(
         qpos, jnp.zeros((m.nv,), jnp.float32), q, jnp.zeros((m.neq,), bool), mocap_pos, mocap_quat
     )

@@ -307,6 +307,9 @@ def build_mjcf(cfg: SceneConfig) -> str:
     {_window_xml(cfg)}
     {_target_xml(cfg)}
     {_props_xml(cfg)}
+    <body name="marker" mocap="true" pos="{_f(cfg.start_marker_pos)}">
+      <geom name="marker_vis" type="sphere" size="0.03" contype="0" conaffinity="0" rgba="1 0.9 0.1 0.5"/>
+    </body>
   </worldbody>
   <contact>
     <exclude body1="base" body2="link1"/>
@@ -317,7 +320,8 @@ def build_mjcf(cfg: SceneConfig) -> str:
   {_sensors_xml()}
   <keyframe>
     <key name="start" qpos="{_f(cfg.start_qpos)} {_f(cfg.window_pos)} {_f(window_start_quat(cfg))}"
-         ctrl="{_f(cfg.start_qpos)}" mpos="{_f(cfg.target_pos)}" mquat="{_f(target_quat(cfg))}"/>
+         ctrl="{_f(cfg.start_qpos)}" mpos="{_f(cfg.target_pos)} {_f(cfg.start_marker_pos)}"
+         mquat="{_f(target_quat(cfg))} 1 0 0 0"/>
   </keyframe>
 </mujoco>
 """
@@ -334,6 +338,7 @@ class SceneIds:
     window_body: int
     tool_body: int
     target_mocap: int
+    marker_mocap: int  # the teleoperation marker (a person's controller; visual only)
     weld_eqs: tuple  # the two grasp welds (window x along / against the tool x)
     ee_site: int
     grasp_site: int
@@ -377,6 +382,7 @@ def _resolve(m: mujoco.MjModel) -> SceneIds:
         window_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "window"),
         tool_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "tool"),
         target_mocap=int(m.body_mocapid[target_body]),
+        marker_mocap=int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "marker")]),
         weld_eqs=tuple(
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp_weld{i}") for i in range(2)
         ),

@@ -62,6 +62,9 @@ class SceneConfig:
     frame_width: float = 0.08
     frame_depth: float = 0.10
 
+    # Where the teleoperation marker (a mocap body, visual only) waits before a person grabs it.
+    start_marker_pos: Vec3 = (-0.15, -0.45, 0.9)
+
     # Site props (static): traffic cones and wood planks, placed away from the arm's paths.
     cone_positions: tuple[Vec3, ...] = ((-1.15, -0.75, 0.0), (-1.2, 0.75, 0.0), (0.45, 0.9, 0.0))
     plank_positions: tuple[Vec3, ...] = ((-0.35, -0.95, 0.0), (0.65, -0.6, 0.0))
