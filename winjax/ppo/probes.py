@@ -107,7 +107,7 @@ class ObsRewardProbe:
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         sign = state.physics.context
-        return _advance(self, state, state.obs, sign, sign, True)
+        return _advance(self, state, sign[None], sign, sign, True)
 
     test_obs = property(lambda self: jnp.array([[-1.0], [1.0]]))
 
@@ -172,7 +172,7 @@ class ObsActionProbe:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         sign = state.physics.context
         reward = 1.0 - jnp.sum(jnp.square(action - self.scale * sign))
-        return _advance(self, state, state.obs, sign, reward, True)
+        return _advance(self, state, sign[None], sign, reward, True)
 
     test_obs = property(lambda self: jnp.array([[-1.0], [1.0]]))
 
@@ -265,3 +265,53 @@ class NonFiniteProbe:
         terminal_obs = jnp.where(poison, jnp.nan, nxt.terminal_obs)
         obs = jnp.where(poison & ~nxt.done, jnp.nan, nxt.obs)
         return nxt.replace(reward=reward, obs=obs, terminal_obs=terminal_obs)
+
+
+def _pad_obs(state: EnvState, size: int) -> EnvState:
+    pad = lambda x: jnp.pad(x, (0, size - x.shape[-1]))  # noqa: E731
+    return state.replace(obs=pad(state.obs), terminal_obs=pad(state.terminal_obs))
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeBank:
+    """Several probes behind one env; ``index`` (an int or a traced i32) chooses the one that runs.
+
+    Observations are zero-padded to the largest probe's size. Building the bank inside a vmapped
+    function with a batched ``index`` trains every probe in one compiled program, which is how the
+    tests keep compile time down: ``jax.vmap(lambda i, k: make_train(ProbeBank(probes, i), cfg)(k, hp))``.
+    All probes must have the same action size.
+    """
+
+    probes: tuple
+    index: jax.typing.ArrayLike = 0
+
+    @property
+    def observation_size(self) -> int:
+        return max(p.observation_size for p in self.probes)
+
+    @property
+    def action_size(self) -> int:
+        return self.probes[0].action_size
+
+    def pad(self, obs: jax.Array) -> jax.Array:
+        """Pads probe observations ``[..., n]`` to the bank's size."""
+        width = [(0, 0)] * (obs.ndim - 1) + [(0, self.observation_size - obs.shape[-1])]
+        return jnp.pad(obs, width)
+
+    def reset(self, key: jax.Array) -> EnvState:
+        size = self.observation_size
+        branches = [lambda k, p=p: _pad_obs(p.reset(k), size) for p in self.probes]
+        return jax.lax.switch(self.index, branches, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        size = self.observation_size
+
+        def branch(probe):
+            def run(s, a):
+                n = probe.observation_size
+                inner = s.replace(obs=s.obs[:n], terminal_obs=s.terminal_obs[:n])
+                return _pad_obs(probe.step(inner, a), size)
+
+            return run
+
+        return jax.lax.switch(self.index, [branch(p) for p in self.probes], state, action)

@@ -359,7 +359,7 @@ class PPO:
 
         def minibatch_step(state: _SgdState, mb: Batch):
             (_, stats), grads = grad_fn(state.params, self.networks, obs_stats, mb, hp, cfg.clip_value)
-            grad_norm = optax.global_norm(grads)
+            grad_norm = optax.tree.norm(grads)
             stop = state.stopped
             if cfg.target_kl is not None:
                 # Spinning Up's rule: measured at the current parameters, before stepping.
