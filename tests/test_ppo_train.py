@@ -1,0 +1,126 @@
+"""The training loop: tanh policy with value clipping and a KL stop, exact chunked continuation,
+shapes under vmap, and config validation."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import ppo_programs as prog
+import pytest
+
+from winjax.ppo import HParams, PPOConfig, make_ppo, make_train, stack_hparams
+from winjax.ppo import probes as P
+
+PROBES = (P.ActionRewardProbe(target=0.5), P.DelayedActionProbe(target=-0.5))
+CONFIG = dataclasses.replace(
+    prog.CONFIG, policy="tanh", clip_value=True, target_kl=0.01, num_updates=150, demo_slot=0
+)
+HP = HParams.create(gamma=0.8, policy_lr=3e-3, value_lr=1e-2, value_clip_eps=0.5)
+CHUNK = 50
+
+
+def _ppo(index):
+    return make_ppo(P.ProbeBank(PROBES, index), CONFIG)
+
+
+def _lanes():
+    index = jnp.arange(len(PROBES))
+    return index, jax.random.split(jax.random.key(3), len(PROBES)), stack_hparams([HP] * len(PROBES))
+
+
+@pytest.fixture(scope="session")
+def trained():
+    run = jax.jit(jax.vmap(lambda i, k, hp: _ppo(i).train(k, hp)))
+    return jax.block_until_ready(run(*_lanes()))
+
+
+@pytest.fixture(scope="session")
+def chunked():
+    """The same run as init + chunks of CHUNK scanned updates, as a checkpointing driver would do."""
+    index, keys, hps = _lanes()
+
+    def chunk(i, carry, hp):
+        return jax.lax.scan(lambda c, _: _ppo(i).update(c, hp), carry, None, length=CHUNK)
+
+    carry = jax.jit(jax.vmap(lambda i, k, hp: _ppo(i).init(k, hp)))(index, keys, hps)
+    run_chunk = jax.jit(jax.vmap(chunk), donate_argnums=1)
+    metrics = []
+    for _ in range(CONFIG.num_updates // CHUNK):
+        carry, m = run_chunk(index, carry, hps)
+        # A driver would save `carry` here; a host round trip stands in for save and restore.
+        carry = jax.tree.map(
+            lambda x: (
+                jax.random.wrap_key_data(np.asarray(jax.random.key_data(x)))
+                if jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+                else jnp.asarray(np.asarray(x))
+            ),
+            carry,
+        )
+        metrics.append(m)
+    return carry, jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *metrics)
+
+
+def _leaves(tree):
+    return [
+        np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+        for x in jax.tree.leaves(tree)
+    ]
+
+
+def test_tanh_policy_learns_action_probes(trained):
+    ppo = _ppo(0)
+    for lane, probe in enumerate(PROBES):
+        learner = jax.tree.map(lambda x, lane=lane: x[lane], trained.learner)
+        action = ppo.act(learner, ppo.env.pad(probe.test_obs))
+        np.testing.assert_allclose(action, probe.optimal_action(), atol=0.1)
+        assert np.all(np.abs(action) < 1.0)
+
+
+def test_kl_stop_ends_updates_early(trained):
+    m = trained.metrics
+    stopped, steps = np.asarray(m.kl_stopped), np.asarray(m.sgd_steps)
+    full = CONFIG.num_epochs * CONFIG.num_minibatches
+    assert stopped.any(), "target_kl never triggered: the test would not exercise the stop"
+    assert np.all(steps[stopped] < full) and np.all(steps[~stopped] == full)
+    # The first step of an update is always taken: its KL is 0 (ratio 1 on agent rows).
+    assert np.all(steps >= 1)
+
+
+def test_chunked_run_equals_scanned_run(trained, chunked):
+    carry, metrics = chunked
+    a, b = _leaves(trained.carry), _leaves(carry)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(_leaves(trained.metrics), _leaves(metrics), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_vmapped_train_shapes_without_compiling():
+    train = make_train(prog.bank(0), prog.CONFIG)
+    keys = jax.random.split(jax.random.key(0), 3)
+    out = jax.eval_shape(jax.vmap(train), keys, stack_hparams([prog.HP] * 3))
+    assert out.metrics.episode_return.shape == (3, prog.CONFIG.num_updates)
+    assert out.carry.env_state.obs.shape == (3, prog.CONFIG.num_envs, prog.bank().observation_size)
+    assert out.learner.update_idx.shape == (3,)
+    assert out.learner.params.policy["params"]["log_std"].dtype == jnp.float32
+
+
+def test_hparams_have_fixed_dtypes():
+    hp = HParams.create(policy_lr=1, demo_updates=5)
+    assert hp.policy_lr.dtype == jnp.float32 and not hp.policy_lr.weak_type
+    assert hp.demo_updates.dtype == jnp.int32
+    paper = HParams.paper()
+    assert float(paper.gamma) == pytest.approx(0.99) and int(paper.demo_updates) == 20
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="divisible"):
+        PPOConfig(num_envs=3, unroll_length=3, num_minibatches=2)
+    with pytest.raises(ValueError, match="demo_slot"):
+        PPOConfig(num_envs=2, unroll_length=2, num_minibatches=1, demo_slot=5)
+    with pytest.raises(ValueError, match="demo_slot is 0"):
+        make_ppo(prog.bank(0), dataclasses.replace(prog.CONFIG, demo_slot=0), prog.demos())
+    paper = PPOConfig.paper()
+    assert paper.batch_size == 4000 and paper.num_envs == 1 and hash(paper) == hash(PPOConfig.paper())
