@@ -22,7 +22,6 @@ from winjax.ppo.config import PPOConfig
 from winjax.ppo.normalize import ObsStats, normalize_obs
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
-# Demo actions on the bounds would map to atanh(±1) = ±inf under a tanh policy.
 _TANH_DEMO_BOUND = 0.999
 _ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu, "elu": nn.elu, "swish": nn.swish}
 
@@ -112,9 +111,15 @@ class ActionDist:
 
     def from_env(self, action: jax.Array) -> jax.Array:
         """Raw action for an env action, e.g. a demonstration's (kept inside the tanh bounds)."""
-        if self.squash:
-            return jnp.arctanh(jnp.clip(action, -_TANH_DEMO_BOUND, _TANH_DEMO_BOUND))
-        return action
+        return raw_action(action, self.squash)
+
+
+def raw_action(action: jax.Array, squash: bool) -> jax.Array:
+    """The raw action whose env action is ``action``; under tanh, ``action`` is first clipped to
+    ±0.999 because a demo action on the bound would map to ±inf."""
+    if squash:
+        return jnp.arctanh(jnp.clip(action, -_TANH_DEMO_BOUND, _TANH_DEMO_BOUND))
+    return action
 
 
 @struct.dataclass
@@ -159,8 +164,8 @@ class Networks:
         return self.value_net.apply(value_params, self._input(stats, obs))
 
     def from_env(self, action: jax.Array) -> jax.Array:
-        """Raw action for an env action (see `ActionDist.from_env`)."""
-        return ActionDist(action, action, squash=self.squash).from_env(action)
+        """Raw action for an env action (see `raw_action`)."""
+        return raw_action(action, self.squash)
 
 
 def make_networks(config: PPOConfig, obs_size: int, action_size: int) -> Networks:
