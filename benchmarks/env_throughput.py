@@ -20,12 +20,14 @@ import platform
 import sys
 import time
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 # Before JAX starts: the legacy XLA:CPU fusion route keeps MJX usable on a CPU (see benchmarks/README.md).
 if "--xla-default" not in sys.argv:
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+    from winjax.runtime import prepare_jax_runtime
+
+    prepare_jax_runtime()
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 
@@ -80,8 +82,12 @@ def bench_winjax(env, batch: int, steps: int, reps: int) -> dict:
 
     compile_s, run_s = time_fn(run, state, jax.random.key(1), reps=reps)
     n = batch * steps
-    return {"compile_s": compile_s, "run_s": run_s, "control_steps_per_s": n / run_s,
-            "physics_steps_per_s": n * env.physics.substeps / run_s}
+    return {
+        "compile_s": compile_s,
+        "run_s": run_s,
+        "control_steps_per_s": n / run_s,
+        "physics_steps_per_s": n * env.physics.substeps / run_s,
+    }
 
 
 def bench_bare_mjx(env, batch: int, steps: int, reps: int) -> dict:
@@ -153,7 +159,9 @@ def main(argv=None):
         if not args.no_bare:
             if args.backend == "mjx":
                 row["bare_mjx"] = bench_bare_mjx(env, batch, args.steps, args.reps)
-                row["overhead"] = row["bare_mjx"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
+                row["overhead"] = (
+                    row["bare_mjx"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
+                )
             else:
                 row["bare_rollout_per_step"] = bench_bare_rollout(env, batch, args.steps, args.reps, True)
                 row["bare_rollout_one_call"] = bench_bare_rollout(env, batch, args.steps, args.reps, False)
@@ -166,22 +174,32 @@ def main(argv=None):
         if "overhead" in row:
             extra = f"  bare mjx.step {row['bare_mjx']['physics_steps_per_s']:12,.0f} phys/s  overhead {100 * row['overhead']:+.1f}%"
         if "vs_bare_one_call" in row:
-            extra = (f"  bare rollout {row['bare_rollout_one_call']['physics_steps_per_s']:10,.0f} phys/s "
-                     f"(per-step calls {row['bare_rollout_per_step']['physics_steps_per_s']:10,.0f})  "
-                     f"winjax/bare {row['vs_bare_one_call']:.2f}")
-        print(f"batch {batch:6d}  compile {w['compile_s']:6.1f}s  control {w['control_steps_per_s']:12,.0f}/s  "
-              f"physics {w['physics_steps_per_s']:12,.0f}/s{extra}", flush=True)
+            extra = (
+                f"  bare rollout {row['bare_rollout_one_call']['physics_steps_per_s']:10,.0f} phys/s "
+                f"(per-step calls {row['bare_rollout_per_step']['physics_steps_per_s']:10,.0f})  "
+                f"winjax/bare {row['vs_bare_one_call']:.2f}"
+            )
+        print(
+            f"batch {batch:6d}  compile {w['compile_s']:6.1f}s  control {w['control_steps_per_s']:12,.0f}/s  "
+            f"physics {w['physics_steps_per_s']:12,.0f}/s{extra}",
+            flush=True,
+        )
 
     result = {
         "benchmark": "env_throughput",
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "device": device_info(),
         "versions": versions(),
-        "config": {"backend": env.backend, "impl": args.impl, "substeps": env.physics.substeps,
-                   "steps_per_call": args.steps, "reps": args.reps,
-                   "xla_flags": os.environ.get("XLA_FLAGS", ""),
-                   "solver_iterations": env.scene.config.solver_iterations,
-                   "ls_iterations": env.scene.config.solver_ls_iterations},
+        "config": {
+            "backend": env.backend,
+            "impl": args.impl,
+            "substeps": env.physics.substeps,
+            "steps_per_call": args.steps,
+            "reps": args.reps,
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "solver_iterations": env.scene.config.solver_iterations,
+            "ls_iterations": env.scene.config.solver_ls_iterations,
+        },
         "rows": rows,
     }
     if args.out:

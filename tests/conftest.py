@@ -2,9 +2,10 @@
 
 import os
 
+from winjax.runtime import prepare_jax_runtime  # noqa: E402  (imports no JAX)
+
 # XLA:CPU's newer fusion emitters make MJX's kinematics ~100x slower (jax #33761, mujoco #2957).
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
-os.environ.setdefault("MUJOCO_GL", "egl")
+prepare_jax_runtime()
 
 import jax  # noqa: E402
 

@@ -10,7 +10,9 @@ import pytest
 from winjax.env import EnvConfig, make_env, step
 from winjax.env.scripted import joint_waypoints, waypoint_actions
 
-FIXED = dict(window_xy_range=0.0, window_yaw_range=0.0, target_xyz_range=0.0, target_yaw_range=0.0, joint_noise=0.0)
+FIXED = dict(
+    window_xy_range=0.0, window_yaw_range=0.0, target_xyz_range=0.0, target_yaw_range=0.0, joint_noise=0.0
+)
 
 
 def _rollout(env):
@@ -28,7 +30,9 @@ def _rollout(env):
 def trajectories():
     envs = {b: make_env(EnvConfig(backend=b, **FIXED)) for b in ("c", "mjx")}
     c = envs["c"]
-    actions = waypoint_actions(c.scene, c.scene.config.start_qpos, joint_waypoints(c.scene), c.consts.max_delta)
+    actions = waypoint_actions(
+        c.scene, c.scene.config.start_qpos, joint_waypoints(c.scene), c.consts.max_delta
+    )
     actions = jnp.asarray(actions)
     out, compile_s = {}, {}
     for name, env in envs.items():
@@ -52,7 +56,8 @@ def test_mjx_matches_c_mujoco(trajectories):
     # ~0.03 rad) and re-converge once the arm settles.
     err = np.abs(qc[:, :7] - qm[:, :7])
     assert err.max() < 0.05 and err.mean() < 5e-3 and err[-1].max() < 2e-3, (err.max(), err.mean())
-    assert np.abs(qc[:, 7:10] - qm[:, 7:10]).max() < 1e-2
+    werr = np.linalg.norm(qc[:, 7:10] - qm[:, 7:10], axis=-1)
+    assert werr.max() < 0.04 and werr.mean() < 5e-3 and werr[-1] < 2e-3, (werr.max(), werr.mean())
 
 
 def test_mjx_compiles_quickly_on_cpu(trajectories):

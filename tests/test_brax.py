@@ -18,8 +18,16 @@ def test_brax_ppo_runs_on_adapter():
     assert state.obs.shape == (21,)
     progress = []
     train = functools.partial(
-        brax_ppo.train, num_timesteps=2 * 8 * 4 * 2, episode_length=20, num_envs=8, batch_size=8,
-        num_minibatches=2, unroll_length=4, num_updates_per_batch=1, num_evals=2, seed=0,
+        brax_ppo.train,
+        num_timesteps=2 * 8 * 4 * 2,
+        episode_length=20,
+        num_envs=8,
+        batch_size=8,
+        num_minibatches=2,
+        unroll_length=4,
+        num_updates_per_batch=1,
+        num_evals=2,
+        seed=0,
         progress_fn=lambda step, metrics: progress.append((step, metrics)),
     )
     make_policy, params, metrics = train(environment=env)

@@ -108,7 +108,7 @@ def test_autoreset_fresh_starts_and_terminal_obs():
     state = jax.vmap(env.reset)(keys)
     stepper = jax.jit(jax.vmap(env.step))
     starts = [np.asarray(state.obs)]
-    for t in range(3):
+    for _ in range(3):
         prev = state
         state = stepper(state, jnp.ones((4, 7)) * 0.5)
     assert np.asarray(state.done).all() and np.asarray(state.truncated).all()

@@ -51,13 +51,26 @@ def test_model_has_only_the_intended_collision_pairs():
                 pairs.add(tuple(sorted((names(a), names(b)))))
     kinds = set()
     for a, b in pairs:
-        kind = lambda n: "window" if n.startswith("window") else "ground" if n == "ground" else (  # noqa: E731
-            "arm" if n.endswith("_col") and (n.startswith("link") or n.startswith("base") or n.startswith("tool")) else "static")
+        kind = lambda n: (
+            "window"
+            if n.startswith("window")
+            else "ground"
+            if n == "ground"
+            # noqa: E731
+            else (
+                "arm"
+                if n.endswith("_col")
+                and (n.startswith("link") or n.startswith("base") or n.startswith("tool"))
+                else "static"
+            )
+        )
         kinds.add(tuple(sorted((kind(a), kind(b)))))
     assert kinds == {("arm", "window"), ("ground", "window"), ("static", "window"), ("arm", "ground")}, kinds
     # No cylinder collides (MJX's JAX backend has no cylinder-box pairs).
-    assert not any(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER and (m.geom_contype[g] or m.geom_conaffinity[g])
-                   for g in range(m.ngeom))
+    assert not any(
+        m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER and (m.geom_contype[g] or m.geom_conaffinity[g])
+        for g in range(m.ngeom)
+    )
 
 
 def test_window_mass_and_start_pose():

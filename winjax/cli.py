@@ -7,12 +7,6 @@ import os
 import sys
 
 
-def _prepare_runtime() -> None:
-    # XLA:CPU's newer fusion emitters make MJX ~100x slower on a CPU (jax #33761); harmless on GPU.
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-
 def cmd_render(args) -> int:
     import imageio.v2 as imageio
     import jax
@@ -32,10 +26,21 @@ def cmd_render(args) -> int:
 
 
 def cmd_bench_env(args) -> int:
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    sys.path.insert(
+        0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+    )
     import env_throughput
 
-    argv = ["--backend", args.backend, "--impl", args.impl, "--steps", str(args.steps), "--batch", *map(str, args.batch)]
+    argv = [
+        "--backend",
+        args.backend,
+        "--impl",
+        args.impl,
+        "--steps",
+        str(args.steps),
+        "--batch",
+        *map(str, args.batch),
+    ]
     if args.out:
         argv += ["--out", args.out]
     env_throughput.main(argv)
@@ -43,12 +48,18 @@ def cmd_bench_env(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="winjax", description="Train a KUKA iiwa to pick up and install a window.",
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="winjax",
+        description="Train a KUKA iiwa to pick up and install a window.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("render", help="render the construction site to a PNG",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r = sub.add_parser(
+        "render",
+        help="render the construction site to a PNG",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     r.add_argument("--out", default="out/scene.png")
     r.add_argument("--cameras", nargs="+", default=["overview", "closeup"])
     r.add_argument("--height", type=int, default=480)
@@ -58,8 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     bsub = b.add_subparsers(dest="bench", required=True)
-    be = bsub.add_parser("env", help="environment steps/s against batch size",
-                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    be = bsub.add_parser(
+        "env",
+        help="environment steps/s against batch size",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     be.add_argument("--backend", choices=("c", "mjx"), default="c")
     be.add_argument("--impl", choices=("jax", "warp"), default="jax")
     be.add_argument("--batch", type=int, nargs="+", default=[16, 64])
@@ -71,7 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    _prepare_runtime()
+    from winjax.runtime import prepare_jax_runtime
+
+    prepare_jax_runtime()
     try:
         return args.fn(args)
     except (ValueError, FileNotFoundError) as e:

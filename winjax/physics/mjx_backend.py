@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import jax
@@ -23,6 +24,10 @@ class MjxPhysics:
     def create(cls, mj_model: mujoco.MjModel, substeps: int, impl: str = "jax") -> MjxPhysics:
         if impl not in ("jax", "warp"):
             raise ValueError(f"MJX impl must be 'jax' or 'warp', got {impl!r}")
+        # The scene disables C MuJoCo's silent reset on NaN so winjax's guard sees it; MJX never
+        # resets and the Warp implementation refuses the flag, so MJX gets a copy without it.
+        mj_model = copy.deepcopy(mj_model)
+        mj_model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         model = mjx.put_model(mj_model, impl=impl)
         data0 = mjx.make_data(mj_model, impl=impl)
         return cls(mj_model=mj_model, model=model, data0=data0, substeps=substeps, impl=impl)

@@ -280,6 +280,10 @@ def build_mjcf(cfg: SceneConfig) -> str:
     <flag eulerdamp="disable" autoreset="disable"/>
   </option>
   <size memory="4M"/>
+  <custom>
+    <numeric name="max_geom_pairs" data="{cfg.mjx_max_geom_pairs}"/>
+    <numeric name="max_contact_points" data="{cfg.mjx_max_contact_points}"/>
+  </custom>
   <visual>
     <headlight diffuse="0.5 0.5 0.5" ambient="0.3 0.3 0.3" specular="0 0 0"/>
     <global offwidth="1280" offheight="960" azimuth="-120" elevation="-25"/>

@@ -75,11 +75,15 @@ class SceneConfig:
     solver_iterations: int = 4
     solver_ls_iterations: int = 8
     weld_solref: tuple[float, float] = (0.02, 1.0)
+    # MJX only (C MuJoCo ignores them): narrow-phase the closest pairs of each geom-type group and
+    # cap the contacts. 2 pairs per group cut MJX's contact slots from 71 to 23; -1 keeps all.
+    mjx_max_geom_pairs: int = 2
+    mjx_max_contact_points: int = -1
 
     def __post_init__(self):
         if len(self.start_qpos) != 7:
             raise ValueError(f"SceneConfig.start_qpos needs 7 joint angles, got {len(self.start_qpos)}")
-        for j, (q, lim) in enumerate(zip(self.start_qpos, IIWA_JOINT_LIMITS)):
+        for j, (q, lim) in enumerate(zip(self.start_qpos, IIWA_JOINT_LIMITS, strict=True)):
             if not abs(q) <= lim:
                 raise ValueError(
                     f"SceneConfig.start_qpos[{j}] = {q} is outside joint {j + 1}'s range [-{lim}, {lim}]"
