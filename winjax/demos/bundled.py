@@ -1,0 +1,74 @@
+"""The ten demonstrations that ship in the repository's ``demos/`` folder, listed by its manifest."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+
+from winjax.demos.io import load_demos
+from winjax.demos.schema import DemoError, Demos, concat_episodes
+
+BUNDLED_DIR = os.path.join(
+    os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "demos"
+)
+MANIFEST = "manifest.json"
+
+
+def sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(folder: str = BUNDLED_DIR) -> dict:
+    """The manifest: per file its sha256, seed, length, key states, validator score and size."""
+    path = os.path.join(folder, MANIFEST)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no demonstration manifest (run demos/make_bundled.py)")
+    with open(path) as f:
+        return json.load(f)
+
+
+def bundled_paths(folder: str = BUNDLED_DIR, verify: bool = True) -> list[str]:
+    """The bundled files in manifest order; with ``verify``, each file's checksum is checked."""
+    manifest = read_manifest(folder)
+    paths = []
+    for entry in manifest["files"]:
+        path = os.path.join(folder, entry["file"])
+        if verify:
+            if not os.path.isfile(path):
+                raise DemoError(path, "file", "the bundled file listed in the manifest", "no such file")
+            found = sha256(path)
+            if found != entry["sha256"]:
+                raise DemoError(path, "sha256", entry["sha256"], found)
+        paths.append(path)
+    return paths
+
+
+def load_bundled(scene=None, folder: str = BUNDLED_DIR, verify: bool = True) -> Demos:
+    """All bundled demonstrations as one set (episode i = the manifest's file i).
+
+    Args:
+        scene: a `Scene` or `Env` whose scene the demos must have been recorded on (checked).
+        folder: where the files and the manifest are.
+        verify: check each file's sha256 against the manifest.
+    """
+    sets = [load_demos(p, scene=scene) for p in bundled_paths(folder, verify)]
+    episodes = [s.episode(e) for s in sets for e in range(s.num_episodes)]
+    meta = dict(sets[0].metadata)
+    meta["bundled_files"] = [os.path.basename(p) for p in bundled_paths(folder, verify=False)]
+    return Demos.create(concat_episodes(episodes), meta)
+
+
+def bundled_env_config(**overrides):
+    """The env the bundled demos were recorded on: C MuJoCo, one thread, a 20000-step limit.
+
+    Only the scene must match for replay (the validator checks its hash); ``max_steps`` is raised
+    above the training default (3000) because the demonstrations last 5800-7900 steps.
+    """
+    from winjax.env import EnvConfig
+
+    return EnvConfig(**{"backend": "c", "max_steps": 20000, "nthread": 1, **overrides})

@@ -1,0 +1,168 @@
+"""``winjax demos ...``: record, check, convert and describe demonstration files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+
+def _env(max_steps: int):
+    from winjax.demos.bundled import bundled_env_config
+    from winjax.env import make_env
+
+    return make_env(bundled_env_config(max_steps=max_steps))
+
+
+def cmd_record(args) -> int:
+    from winjax.demos.io import save_demos
+    from winjax.demos.recorder import (
+        demos_from_recordings,
+        load_marker_trajectory,
+        marker_source_from_array,
+        record_headless,
+    )
+    from winjax.demos.teleop import TeleopConfig
+
+    env = _env(args.max_steps)
+    teleop = TeleopConfig(bind_radius=args.bind_radius)
+    if args.marker or args.expert is not None:
+        recordings = []
+        for i in range(args.episodes):
+            seed = args.seed + i
+            if args.marker:
+                source, kind = marker_source_from_array(load_marker_trajectory(args.marker)), "headless"
+            else:
+                from winjax.demos.expert import ScriptedExpert
+
+                source, kind = ScriptedExpert(env.scene, args.expert + i), "scripted"
+            rec = record_headless(env, source, seed, teleop=teleop)
+            print(f"episode {i} (seed {seed}): {rec.status} after {rec.steps} steps ({rec.seconds:.1f} s)")
+            recordings.append(rec)
+    else:
+        from winjax.demos.viewer import record_interactive
+
+        recordings, kind = record_interactive(env, args.episodes, args.seed, teleop), "human"
+    if not any(r.ok for r in recordings):
+        print("winjax demos record: no recording installed the window; nothing written", file=sys.stderr)
+        return 1
+    demos = demos_from_recordings(env, recordings, kind)
+    path = save_demos(args.out, demos)
+    print(f"wrote {demos.num_episodes} demonstration(s), {demos.lengths.tolist()} steps, to {path}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from winjax.demos.schema import DemoError
+    from winjax.demos.validate import format_report, validate_file
+
+    env = _env(20000)
+    worst, out = 0, {}
+    for path in args.files:
+        try:
+            reports = validate_file(env, path, state_tol=args.tol)
+        except DemoError as e:
+            print(f"winjax demos check: {e}", file=sys.stderr)
+            worst = max(worst, 2)
+            continue
+        print(format_report(reports, path))
+        out[path] = [r.__dict__ for r in reports]
+        if not all(r.usable for r in reports):
+            worst = max(worst, 1)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1, default=float)
+    return worst
+
+
+def _read_any(path: str, env):
+    from winjax.demos import convert
+    from winjax.demos.io import load_demos
+
+    if os.path.isdir(path):
+        return convert.import_minari(path)
+    if path.endswith((".hdf5", ".h5")):
+        return convert.import_robomimic(path, env)
+    if path.endswith(".csv"):
+        return convert.import_csv(path, env)
+    return load_demos(path)
+
+
+def cmd_convert(args) -> int:
+    from winjax.demos import convert
+    from winjax.demos.io import save_demos
+
+    env = _env(20000)
+    demos = _read_any(args.src, env)
+    dst = args.dst
+    if args.to == "minari" or (args.to == "auto" and dst.endswith(os.sep)):
+        out = convert.export_minari(demos, dst.rstrip(os.sep))
+    elif args.to == "robomimic" or (args.to == "auto" and dst.endswith((".hdf5", ".h5"))):
+        out = convert.export_robomimic(demos, dst)
+    elif args.to == "csv" or (args.to == "auto" and dst.endswith(".csv")):
+        out = convert.export_csv(demos, dst, args.episode)
+    else:
+        out = save_demos(dst, demos)
+    print(f"wrote {out} ({demos.num_episodes} episode(s))")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from winjax.demos.io import load_demos
+
+    demos = load_demos(args.file)
+    meta = demos.metadata
+    print(
+        f"{args.file}: {demos.num_episodes} episode(s), {int(demos.lengths.sum())} steps, source {meta['source']}, "
+        f"scene {meta['scene_hash']}, recorded {meta['date']}"
+    )
+    for e in range(demos.num_episodes):
+        k = demos.episode(e)["key_states"].tolist()
+        print(f"  episode {e}: {demos.lengths[e]} steps, key states (initial, pickup, installation) {k}")
+    return 0
+
+
+def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
+    """Adds ``demos`` with its subcommands to a ``winjax`` subparsers object; returns its parser."""
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = subparsers.add_parser("demos", help="record, check and convert demonstrations", formatter_class=fmt)
+    sub = p.add_subparsers(dest="demos_command", required=True)
+
+    r = sub.add_parser(
+        "record",
+        help="record demonstrations: the viewer, or headless from a marker trajectory",
+        formatter_class=fmt,
+    )
+    r.add_argument("--out", default="demos/recorded.npz", help="the .npz to write")
+    r.add_argument("--episodes", type=int, default=1)
+    r.add_argument("--seed", type=int, default=0, help="start state of the first episode (env.reset key)")
+    r.add_argument(
+        "--marker", default=None, help="headless: a marker trajectory (.npy/.csv (T, 7) or a demo .npz)"
+    )
+    r.add_argument("--expert", type=int, default=None, help="headless: the scripted expert with this seed")
+    r.add_argument("--max-steps", type=int, default=20000)
+    r.add_argument("--bind-radius", type=float, default=0.05, help="marker-to-tool distance that binds [m]")
+    r.set_defaults(fn=cmd_record)
+
+    c = sub.add_parser(
+        "check", help="validate demonstration files (replay, events, quality)", formatter_class=fmt
+    )
+    c.add_argument("files", nargs="+")
+    c.add_argument("--tol", type=float, default=1e-4, help="largest replay-vs-log state difference")
+    c.add_argument("--json", default=None, help="also write the reports here")
+    c.set_defaults(fn=cmd_check)
+
+    v = sub.add_parser(
+        "convert", help="convert between .npz, robomimic .hdf5, Minari folders and CSV", formatter_class=fmt
+    )
+    v.add_argument("src", help=".npz, .hdf5/.h5 (robomimic), .csv (21-number states) or a Minari folder")
+    v.add_argument("dst", help="destination (a trailing / means a Minari folder)")
+    v.add_argument("--to", choices=("auto", "npz", "robomimic", "minari", "csv"), default="auto")
+    v.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
+    v.set_defaults(fn=cmd_convert)
+
+    i = sub.add_parser("info", help="describe a demonstration file", formatter_class=fmt)
+    i.add_argument("file")
+    i.set_defaults(fn=cmd_info)
+    return p

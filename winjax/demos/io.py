@@ -1,0 +1,138 @@
+"""The native file: one compressed ``.npz`` per demonstration set, written atomically.
+
+The archive holds the stored fields of `winjax.demos.schema.FIELDS` under their names and the JSON
+metadata as UTF-8 bytes under ``__metadata__``. Reading checks the size first (no zip bomb is
+expanded), then every member, then the arrays and the metadata; any problem raises `DemoError`
+naming the file, the field, what was expected and what was found.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+import zipfile
+
+import numpy as np
+
+from winjax.demos.schema import STORED, DemoError, Demos, check_arrays, check_metadata
+
+METADATA_KEY = "__metadata__"
+MAX_BYTES = 1 << 30  # refuse files (and their expanded members) larger than this
+
+
+@contextlib.contextmanager
+def atomic_path(path: str, suffix: str = ""):
+    """Yields a temporary path beside ``path``; on success renames it onto ``path``, else removes it."""
+    path = os.path.abspath(path)
+    folder = os.path.dirname(path)
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp" + suffix, dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(tmp)
+        raise
+
+
+def save_demos(path: str, demos: Demos) -> str:
+    """Writes ``demos`` to ``path`` (.npz) atomically: the old file stays whole until the new one is.
+
+    Checks the set first; nothing is written if it is invalid. Returns the absolute path.
+    """
+    path = str(path)
+    if not path.endswith(".npz"):
+        raise ValueError(f"{path}: a demonstration file must end with .npz")
+    check_arrays(demos.arrays, path)
+    check_metadata(demos.metadata, path)
+    meta = np.frombuffer(json.dumps(demos.metadata, sort_keys=True).encode(), np.uint8)
+    arrays = {name: demos.arrays[name] for name in STORED}
+    with atomic_path(path) as tmp:
+        _write_npz(tmp, {**arrays, METADATA_KEY: meta})
+    return os.path.abspath(path)
+
+
+def _write_npz(path: str, arrays: dict) -> None:
+    """An ``.npz`` that ``np.load`` reads, with LZMA members (about 20% smaller than deflate on these
+    float32 logs) and fixed member dates, so the same arrays give the same bytes."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_LZMA, allowZip64=True) as z:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_LZMA
+            with z.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+
+
+def load_demos(path: str, scene=None, max_bytes: int = MAX_BYTES) -> Demos:
+    """Reads and checks a demonstration set.
+
+    Args:
+        path: the ``.npz`` file.
+        scene: a `winjax.scene.Scene` or `winjax.env.Env`; if given, the file's ``scene_hash`` must
+            be this scene's ``config_hash`` (demos of another scene version replay differently).
+        max_bytes: the largest file, and the largest expanded content, accepted.
+    """
+    path = str(path)
+    if not os.path.isfile(path):
+        raise DemoError(path, "file", "an existing .npz file", "no such file")
+    size = os.path.getsize(path)
+    if size > max_bytes:
+        raise DemoError(path, "file", f"at most {max_bytes} bytes", f"{size} bytes")
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError) as e:
+        raise DemoError(path, "file", "a zip archive (.npz)", f"{type(e).__name__}: {e}") from None
+    expanded = sum(i.file_size for i in infos)
+    if expanded > max_bytes:
+        raise DemoError(
+            path, "file", f"at most {max_bytes} bytes of arrays", f"{expanded} bytes when expanded"
+        )
+    members = {i.filename[:-4] if i.filename.endswith(".npy") else i.filename for i in infos}
+    unknown = sorted(members - set(STORED) - {METADATA_KEY})
+    if unknown:
+        raise DemoError(
+            path, unknown[0], f"only the fields {', '.join(STORED)} and {METADATA_KEY}", "an unknown member"
+        )
+    arrays = {}
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except Exception as e:  # noqa: BLE001 (numpy raises many kinds for broken archives)
+        raise DemoError(path, "file", "a readable .npz archive", f"{type(e).__name__}: {e}") from None
+    with npz:
+        for name in sorted(members):
+            try:
+                arrays[name] = npz[name]
+            except Exception as e:  # noqa: BLE001
+                raise DemoError(path, name, "a readable array", f"{type(e).__name__}: {e}") from None
+    meta_bytes = arrays.pop(METADATA_KEY, None)
+    if meta_bytes is None:
+        raise DemoError(path, "metadata", "a JSON object under __metadata__", "none (missing)")
+    try:
+        meta = json.loads(np.asarray(meta_bytes, np.uint8).tobytes().decode())
+    except (ValueError, UnicodeDecodeError, TypeError) as e:
+        raise DemoError(path, "metadata", "UTF-8 JSON", f"{type(e).__name__}: {e}") from None
+    demos = Demos.create(arrays, meta, source=path)
+    if scene is not None:
+        check_scene(demos, scene, path)
+    return demos
+
+
+def check_scene(demos: Demos, scene, source: str = "<memory>") -> None:
+    """Raises `DemoError` if the set was recorded on another scene than ``scene`` (Scene or Env)."""
+    scene = getattr(scene, "scene", scene)
+    found = demos.metadata.get("scene_hash")
+    if found != scene.config_hash:
+        raise DemoError(
+            source,
+            "metadata.scene_hash",
+            f"{scene.config_hash} (the current scene; re-record or regenerate the demonstrations "
+            "with demos/make_bundled.py after a scene change)",
+            f"{found}",
+        )
