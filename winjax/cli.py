@@ -80,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--steps", type=int, default=100)
     be.add_argument("--out", default=None)
     be.set_defaults(fn=cmd_bench_env)
+
+    from winjax.demos.cli import add_demos_subcommands
+
+    add_demos_subcommands(sub)
     return p
 
 
