@@ -157,6 +157,7 @@ def export_minari(demos: Demos, folder: str, dataset_id: str = "winjax/window/de
     The folder is built beside its destination and renamed into place when complete.
     """
     import gymnasium as gym
+    import minari
     from minari.data_collector import EpisodeBuffer
     from minari.dataset.minari_storage import MinariStorage
 
@@ -194,6 +195,7 @@ def export_minari(demos: Demos, folder: str, dataset_id: str = "winjax/window/de
         storage.update_metadata(
             {
                 "dataset_id": dataset_id,
+                "minari_version": minari.__version__,
                 "algorithm_name": demos.metadata["source"],
                 "winjax": json.dumps(demos.metadata, sort_keys=True),
             }

@@ -51,7 +51,7 @@ class ExpertStyle:
     tremor: float
 
     @classmethod
-    def draw(cls, rng: np.random.Generator, length_range=(6000, 7700)) -> ExpertStyle:
+    def draw(cls, rng: np.random.Generator, length_range=(6600, 8300)) -> ExpertStyle:
         skill = float(rng.uniform(0.0, 1.0))
         return cls(
             skill=skill,
@@ -84,7 +84,7 @@ class ScriptedExpert:
         seed: int,
         control_dt: float | None = None,
         style: ExpertStyle | None = None,
-        length_range=(6000, 7700),
+        length_range=(6600, 8300),
     ):
         self.scene = scene
         self.seed = seed
