@@ -198,7 +198,10 @@ def record_episode(
         mpos, mquat = source(t, view)
         mpos = np.asarray(mpos, np.float32)
         mquat = np.asarray(mquat, np.float64)
-        mquat = (mquat / np.linalg.norm(mquat)).astype(np.float32)
+        norm = np.linalg.norm(mquat)
+        if abs(norm - 1.0) > 1e-6:  # normalise once: a stored (already unit) pose is used as it is
+            mquat = mquat / norm
+        mquat = mquat.astype(np.float32)
         action = controller.action(t, ctrl, mpos, mquat)
         state, log = stepper(state, action, mpos, mquat)
         new_ctrl, reward, terminated, truncated, grasped_now, installed, collided = jax.device_get(log)

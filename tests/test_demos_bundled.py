@@ -1,0 +1,68 @@
+"""The ten bundled demonstrations: manifest, checksums, the validator's verdict, the learner's DemoSet."""
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+from winjax.demos.bundled import BUNDLED_DIR, bundled_env_config, load_bundled, read_manifest, sha256
+from winjax.demos.preprocess import to_demo_set
+from winjax.demos.validate import format_report, validate
+from winjax.env import make_env
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env(bundled_env_config())
+
+
+@pytest.fixture(scope="module")
+def bundled(env):
+    return load_bundled(env)
+
+
+def test_manifest_lists_ten_checksummed_demos_of_the_papers_lengths(env):
+    manifest = read_manifest()
+    files = manifest["files"]
+    assert len(files) == 10 and manifest["scene_hash"] == env.scene.config_hash
+    for f in files:
+        path = os.path.join(BUNDLED_DIR, f["file"])
+        assert sha256(path) == f["sha256"] and os.path.getsize(path) == f["bytes"]
+        assert 5800 <= f["length"] <= 7900
+    assert manifest["total_bytes"] == sum(f["bytes"] for f in files) < 12_000_000
+    assert len({f["seed"] for f in files}) == 10
+    scores = [f["score"] for f in files]
+    assert max(scores) - min(scores) > 1.0  # they differ in quality
+
+
+def test_bundled_demos_pass_the_validator(env, bundled):
+    t0 = time.perf_counter()
+    reports = validate(env, bundled, length_range=(5800, 7900))
+    seconds = time.perf_counter() - t0
+    print(format_report(reports, f"bundled ({seconds:.1f} s)"))
+    assert len(reports) == 10 and all(r.usable for r in reports)
+    assert all(r.replay_error == 0.0 and r.installed and not r.collided for r in reports)
+    manifest = read_manifest()["files"]
+    for r, f in zip(reports, manifest, strict=True):
+        assert r.length == f["length"] and abs(r.score - f["score"]) < 0.01
+
+
+def test_bundled_demos_become_the_learners_demo_set(env, bundled):
+    demo_set, info = to_demo_set(bundled, env.consts.max_delta, n_rows=256, seed=0)
+    assert demo_set.obs.shape == (10, 256, 21) and bool(np.asarray(demo_set.mask).all())
+    reward = np.asarray(demo_set.reward)
+    assert np.all(np.sum(reward == 1.0, axis=1) == 1) and np.all(reward[:, -1] == 2.0)
+    np.testing.assert_allclose(np.asarray(demo_set.log_prob), np.log(0.75), rtol=1e-6)
+    assert np.abs(np.asarray(demo_set.action)).max() <= 0.999
+    assert info.total_clipped >= 0 and len(info.kept) == 10
+
+
+@pytest.mark.slow
+def test_bundled_demos_install_when_replayed_in_mjx(bundled):
+    """MJX on a CPU is slow (minutes): run with ``-m slow``, best on a GPU."""
+    from winjax.demos.replay import replay
+
+    mjx_env = make_env(bundled_env_config(backend="mjx"))
+    for r in replay(mjx_env, bundled):
+        assert r.installed[-1] and r.grasped[-1] and not r.collided.any()
