@@ -116,6 +116,8 @@ def test_npz_bytes_are_deterministic(tiny, tmp_path):
 
 
 def test_npz_robomimic_minari_npz_chain_is_exact(tiny, tmp_path):
+    pytest.importorskip("h5py", reason="the demos extra (h5py, minari) is not installed")
+    pytest.importorskip("minari", reason="the demos extra (h5py, minari) is not installed")
     h5 = convert.export_robomimic(tiny, str(tmp_path / "demos.hdf5"))
     from_h5 = convert.import_robomimic(h5)
     _same(tiny, from_h5)
@@ -140,6 +142,7 @@ def test_npz_robomimic_minari_npz_chain_is_exact(tiny, tmp_path):
 
 
 def test_minari_export_refuses_existing_folder(tiny, tmp_path):
+    pytest.importorskip("minari", reason="the demos extra (h5py, minari) is not installed")
     (tmp_path / "exists").mkdir()
     with pytest.raises(FileExistsError):
         convert.export_minari(tiny, str(tmp_path / "exists"))
@@ -170,8 +173,11 @@ MUTATIONS = ("nan", "inf", "float64", "int", "drop_row", "extra_column", "missin
 
 
 @FAST
-@given(field=st.sampled_from([n for n in STORED if n != "offsets"]), how=st.sampled_from(MUTATIONS),
-       index=st.integers(0, 10_000))
+@given(
+    field=st.sampled_from([n for n in STORED if n != "offsets"]),
+    how=st.sampled_from(MUTATIONS),
+    index=st.integers(0, 10_000),
+)
 def test_mutated_arrays_are_refused_with_the_field_named(scene_hash, tmp_path, field, how, index):
     arrays = tiny_arrays()
     a = arrays[field]
@@ -219,8 +225,7 @@ def test_zero_length_and_one_step_episodes_are_refused(scene_hash, tmp_path, len
 
 
 @FAST
-@given(value=st.one_of(st.floats(1.0001, 1e6), st.floats(-1e6, -1.0001)),
-       index=st.integers(0, 83))
+@given(value=st.one_of(st.floats(1.0001, 1e6), st.floats(-1e6, -1.0001)), index=st.integers(0, 83))
 def test_actions_outside_the_bounds_are_refused(scene_hash, tmp_path, value, index):
     arrays = tiny_arrays()
     arrays["actions"] = arrays["actions"].copy()
@@ -237,9 +242,12 @@ def test_an_end_inside_an_episode_is_refused(scene_hash, tmp_path):
 
 
 @FAST
-@given(key=st.sampled_from(["schema_version", "source", "scene_hash", "scene", "control_dt", "recorder_version",
-                            "date", "env"]),
-       bad=st.sampled_from(["missing", None, True, "text", 3, [1], {"a": 1}, -1.0]))
+@given(
+    key=st.sampled_from(
+        ["schema_version", "source", "scene_hash", "scene", "control_dt", "recorder_version", "date", "env"]
+    ),
+    bad=st.sampled_from(["missing", None, True, "text", 3, [1], {"a": 1}, -1.0]),
+)
 def test_bad_metadata_is_refused(scene_hash, tmp_path, key, bad):
     meta = tiny_meta(scene_hash)
     if bad == "missing":
@@ -360,7 +368,8 @@ def test_crash_while_writing_leaves_the_old_file_whole(tiny, good_file, tmp_path
 
 
 def test_robomimic_import_errors_name_the_file(tmp_path):
-    import h5py
+    h5py = pytest.importorskip("h5py", reason="the demos extra (h5py, minari) is not installed")
+    pytest.importorskip("minari", reason="the demos extra (h5py, minari) is not installed")
 
     p = tmp_path / "empty.hdf5"
     with h5py.File(p, "w") as f:

@@ -82,7 +82,11 @@ def test_random_selection_is_seeded_and_spreads_over_the_demo():
     dist = lambda s: np.min(np.abs(s[:, None] - np.array(keys)[None]), axis=1).mean()  # noqa: E731
     assert dist(near) < 0.6 * dist(a)
     run = select_states(5001, keys, 31, "contiguous")
-    assert set(range(1, 11)) <= set(run.tolist()) and set(range(4991, 5001)) and set(range(991, 1001)) <= set(run.tolist())
+    assert (
+        set(range(1, 11)) <= set(run.tolist())
+        and set(range(4991, 5001))
+        and set(range(991, 1001)) <= set(run.tolist())
+    )
     even = select_states(5001, keys, 300, "even")
     assert np.max(np.diff(even)) < 2 * 5000 / 300
 

@@ -23,7 +23,9 @@ from winjax.demos.schema import DemoError, Demos
 from winjax.demos.validate import format_report, validate
 from winjax.env import EnvConfig, make_env
 
-QUICK = ExpertStyle(skill=1.0, target_steps=600, hover=0.15, lift=0.40, standoff=0.15, detour=0.1, tremor=0.0005)
+QUICK = ExpertStyle(
+    skill=1.0, target_steps=600, hover=0.15, lift=0.40, standoff=0.15, detour=0.1, tremor=0.0005
+)
 
 
 @pytest.fixture(scope="session")
@@ -49,7 +51,15 @@ def test_scripted_expert_picks_up_and_installs(short_demo):
     assert np.sum(ep["rewards"] > 0) == 2 and ep["terminations"][-1] and not ep["truncations"].any()
     # Before binding the arm does not move; after it, the marker drives it.
     assert np.all(ep["actions"][: ep["bind_steps"]] == 0) and np.abs(ep["actions"]).max() > 0.1
-    assert [ph for _, ph in expert.log][:7] == ["reach", "approach", "descend", "lift", "carry", "align", "insert"]
+    assert [ph for _, ph in expert.log][:7] == [
+        "reach",
+        "approach",
+        "descend",
+        "lift",
+        "carry",
+        "align",
+        "insert",
+    ]
 
 
 def test_headless_recorder_from_a_marker_file_reproduces_the_demo(short_demo, demo_env, tmp_path):
@@ -57,7 +67,9 @@ def test_headless_recorder_from_a_marker_file_reproduces_the_demo(short_demo, de
     path = save_demos(str(tmp_path / "short.npz"), demos)
     marker = load_marker_trajectory(path)
     np.save(tmp_path / "marker.npy", marker)
-    rec = record_headless(demo_env, marker_source_from_array(load_marker_trajectory(str(tmp_path / "marker.npy"))), 0)
+    rec = record_headless(
+        demo_env, marker_source_from_array(load_marker_trajectory(str(tmp_path / "marker.npy"))), 0
+    )
     assert rec.ok and rec.steps == demos.lengths[0]
     again = demos_from_recordings(demo_env, [rec], "headless")
     for name in ("obs", "actions", "ctrl", "qvel", "rewards", "key_states", "final_qpos"):
