@@ -84,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     from winjax.demos.cli import add_demos_subcommands
 
     add_demos_subcommands(sub)
+
+    from winjax.train_cli import add_parsers as add_train_subcommands
+
+    add_train_subcommands(sub)
     return p
 
 

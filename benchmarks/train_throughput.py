@@ -1,0 +1,270 @@
+"""Training throughput: env steps/s of winjax PPO (learning included) against rollout alone and brax PPO.
+
+For each number of envs, on the same env, device and run:
+  * winjax PPO: the driver's chunk, ``jit(scan(update, K))`` with the carry donated; compile timed apart
+    (``.lower().compile()``), then the best of ``--reps`` calls;
+  * rollout alone: the same policy inference and env step, no learning (``winjax.ppo.rollout`` over
+    ``K * unroll`` steps);
+  * brax PPO: ``brax.training.agents.ppo.train`` on ``BraxWindowEnv`` with the same batch shape (envs,
+    unroll, minibatches, epochs, network sizes); its own ``training/sps`` of the last epoch (the first
+    epoch includes its compile, reported as the difference).
+Peak device memory (``memory_stats()['peak_bytes_in_use']``, GPU) is read after each winjax measurement,
+and XLA's own estimate of the PPO program's memory (``compiled.memory_analysis()``) is recorded.
+
+Usage:
+  python benchmarks/train_throughput.py --backend c --num-envs 16 64
+  python benchmarks/train_throughput.py --backend mjx --num-envs 4096 16384 --out benchmarks/results/train_mjx.json
+Prints a table and writes JSON (device, versions, config, date) to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from winjax.runtime import prepare_jax_runtime  # noqa: E402  (imports no JAX)
+
+prepare_jax_runtime()
+
+import jax  # noqa: E402
+from env_throughput import device_info, versions  # noqa: E402
+
+
+def peak_bytes() -> int | None:
+    stats = jax.devices()[0].memory_stats() if hasattr(jax.devices()[0], "memory_stats") else None
+    return None if not stats else stats.get("peak_bytes_in_use")
+
+
+def memory_analysis(compiled) -> dict | None:
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # noqa: BLE001 - not every backend reports it
+        return None
+    if m is None:
+        return None
+    names = ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes", "alias_size_in_bytes")
+    return {n: int(getattr(m, n)) for n in names if hasattr(m, n)}
+
+
+def bench_winjax(env, config, hp, updates_per_call: int, reps: int) -> dict:
+    from winjax.ppo import make_ppo
+
+    ppo = make_ppo(env, config)
+    carry = jax.jit(ppo.init)(jax.random.key(0), hp)
+
+    def chunk(carry, hp):
+        return jax.lax.scan(lambda c, _: ppo.update(c, hp), carry, None, length=updates_per_call)
+
+    t = time.perf_counter()
+    compiled = jax.jit(chunk, donate_argnums=0).lower(carry, hp).compile()
+    compile_s = time.perf_counter() - t
+    carry, m = compiled(carry, hp)  # warm-up
+    jax.block_until_ready(m)
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        carry, m = compiled(carry, hp)
+        jax.block_until_ready((carry, m))
+        best = min(best, time.perf_counter() - t)
+    n = config.env_steps_per_update * updates_per_call
+    return {
+        "compile_s": compile_s,
+        "run_s": best,
+        "env_steps_per_s": n / best,
+        "updates_per_s": updates_per_call / best,
+        "peak_bytes": peak_bytes(),
+        "memory_analysis": memory_analysis(compiled),
+        "nonfinite_rows": int(jax.device_get(m.nonfinite_rows).sum()),
+    }
+
+
+def bench_rollout(env, config, hp, updates_per_call: int, reps: int) -> dict:
+    from winjax.ppo import make_ppo
+    from winjax.ppo.rollout import rollout
+
+    ppo = make_ppo(env, config)
+    carry = jax.jit(ppo.init)(jax.random.key(0), hp)
+    steps = config.unroll_length * updates_per_call
+
+    def run(carry):
+        learner = carry.learner
+        out = rollout(
+            env,
+            ppo.networks,
+            learner.params,
+            learner.obs_stats,
+            carry.env_state,
+            carry.tracker,
+            carry.key,
+            steps,
+        )
+        # Only the final states and a scalar leave the program: no [T, B] trajectory is materialised
+        # beyond what the scan itself keeps.
+        return carry.replace(env_state=out.env_state, tracker=out.tracker), out.stats.episodes
+
+    t = time.perf_counter()
+    compiled = jax.jit(run, donate_argnums=0).lower(carry).compile()
+    compile_s = time.perf_counter() - t
+    carry, e = compiled(carry)
+    jax.block_until_ready(e)
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        carry, e = compiled(carry)
+        jax.block_until_ready((carry, e))
+        best = min(best, time.perf_counter() - t)
+    n = config.num_envs * steps
+    return {"compile_s": compile_s, "run_s": best, "env_steps_per_s": n / best, "peak_bytes": peak_bytes()}
+
+
+def bench_brax(env, config, hp, updates_per_call: int, max_steps: int) -> dict:
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as brax_ppo
+
+    from winjax.env.brax_adapter import BraxWindowEnv, install_brax_jax_shim
+
+    install_brax_jax_shim()
+    epoch_steps = config.env_steps_per_update * updates_per_call
+    epochs = []
+
+    def progress(step, metrics):
+        if "training/sps" in metrics:
+            epochs.append((time.perf_counter(), float(metrics["training/sps"])))
+
+    network_factory = functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=config.policy_hidden,
+        value_hidden_layer_sizes=config.value_hidden,
+    )
+    t = time.perf_counter()
+    brax_ppo.train(
+        environment=BraxWindowEnv(env),
+        num_timesteps=3 * epoch_steps,
+        num_evals=4,  # 3 training epochs of `updates_per_call` updates each; no eval rollouts
+        run_evals=False,
+        num_envs=config.num_envs,
+        episode_length=max_steps,
+        unroll_length=config.unroll_length,
+        batch_size=config.num_envs // config.num_minibatches,
+        num_minibatches=config.num_minibatches,
+        num_updates_per_batch=config.num_epochs,
+        normalize_observations=config.normalize_obs,
+        learning_rate=float(hp.policy_lr),
+        discounting=float(hp.gamma),
+        gae_lambda=float(hp.gae_lambda),
+        clipping_epsilon=float(hp.clip_eps),
+        entropy_cost=float(hp.ent_coef),
+        max_grad_norm=float(hp.max_grad_norm),
+        network_factory=network_factory,
+        progress_fn=progress,
+        seed=0,
+    )
+    total_s = time.perf_counter() - t
+    if len(epochs) < 2:
+        return {"error": f"brax reported {len(epochs)} training epochs", "total_s": total_s}
+    sps = epochs[-1][1]
+    first_epoch_s = epoch_steps / epochs[0][1]
+    return {
+        "env_steps_per_s": sps,
+        "compile_s_estimate": first_epoch_s - epoch_steps / sps,  # first epoch minus a steady one
+        "epoch_sps": [s for _, s in epochs],
+        "total_s": total_s,
+        "peak_bytes": peak_bytes(),
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--backend", choices=("c", "mjx"), default="c")
+    p.add_argument("--impl", choices=("jax", "warp"), default="jax", help="MJX implementation")
+    p.add_argument("--num-envs", type=int, nargs="+", default=[16, 64])
+    p.add_argument("--unroll", type=int, default=16, help="unroll length T per update")
+    p.add_argument("--minibatches", type=int, default=4)
+    p.add_argument("--epochs", type=int, default=4)
+    p.add_argument("--hidden", type=int, nargs="+", default=[64, 64], help="policy and value MLP widths")
+    p.add_argument("--updates-per-call", type=int, default=4, help="K: updates per timed chunk")
+    p.add_argument("--max-steps", type=int, default=1000, help="episode length (time limit)")
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--no-brax", action="store_true", help="skip brax's PPO")
+    p.add_argument("--no-rollout", action="store_true", help="skip rollout alone")
+    p.add_argument("--out", default=None, help="JSON results path")
+    args = p.parse_args(argv)
+
+    from winjax.env import EnvConfig, make_env
+    from winjax.ppo import HParams, PPOConfig
+
+    env = make_env(EnvConfig(backend=args.backend, mjx_impl=args.impl, max_steps=args.max_steps))
+    hp = HParams.create()
+    rows = []
+    for n in args.num_envs:
+        config = PPOConfig(
+            num_envs=n,
+            unroll_length=args.unroll,
+            num_minibatches=args.minibatches,
+            num_epochs=args.epochs,
+            policy_hidden=tuple(args.hidden),
+            value_hidden=tuple(args.hidden),
+        )
+        row = {"num_envs": n, "winjax_ppo": bench_winjax(env, config, hp, args.updates_per_call, args.reps)}
+        if not args.no_rollout:
+            row["rollout_alone"] = bench_rollout(env, config, hp, args.updates_per_call, args.reps)
+            row["ppo_over_rollout"] = (
+                row["winjax_ppo"]["env_steps_per_s"] / row["rollout_alone"]["env_steps_per_s"]
+            )
+        if not args.no_brax:
+            try:
+                row["brax_ppo"] = bench_brax(env, config, hp, args.updates_per_call, args.max_steps)
+            except Exception as e:  # noqa: BLE001 - report it and keep the other numbers
+                row["brax_ppo"] = {"error": f"{type(e).__name__}: {e}"}
+            if "env_steps_per_s" in row["brax_ppo"]:
+                row["ppo_over_brax"] = (
+                    row["winjax_ppo"]["env_steps_per_s"] / row["brax_ppo"]["env_steps_per_s"]
+                )
+        rows.append(row)
+        w = row["winjax_ppo"]
+        line = (
+            f"envs {n:6d}  winjax PPO {w['env_steps_per_s']:12,.0f} steps/s (compile {w['compile_s']:5.1f}s)"
+        )
+        if "rollout_alone" in row:
+            line += f"  rollout alone {row['rollout_alone']['env_steps_per_s']:12,.0f}  ratio {row['ppo_over_rollout']:.2f}"
+        if "ppo_over_brax" in row:
+            line += f"  brax PPO {row['brax_ppo']['env_steps_per_s']:12,.0f}  winjax/brax {row['ppo_over_brax']:.2f}"
+        elif "brax_ppo" in row:
+            line += f"  brax PPO: {row['brax_ppo'].get('error')}"
+        if w["peak_bytes"]:
+            line += f"  peak {w['peak_bytes'] / 2**30:.2f} GiB"
+        print(line, flush=True)
+
+    result = {
+        "benchmark": "train_throughput",
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "device": device_info(),
+        "versions": versions(),
+        "config": {
+            "backend": env.backend,
+            "impl": args.impl,
+            "substeps": env.physics.substeps,
+            "max_steps": args.max_steps,
+            "updates_per_call": args.updates_per_call,
+            "reps": args.reps,
+            "ppo": {k: v for k, v in dataclasses.asdict(config).items() if k != "num_envs"},
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        },
+        "rows": rows,
+    }
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=2)
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""Driver runs shared by ``test_driver*.py`` and ``test_checkpoint*.py`` (each run once per session).
+
+A probe env, two vmapped seeds, three chunks of four updates: run straight through, and run with a
+Ctrl-C after the first chunk and then resumed. Every run compiles the same chunk program, which the
+persistent compilation cache (conftest) serves after the first.
+"""
+
+from __future__ import annotations
+
+import atexit
+import functools
+import shutil
+import signal
+import tempfile
+
+import jax
+
+from winjax.ppo import HParams, PPOConfig
+from winjax.ppo import probes as P
+from winjax.ppo.driver import Budget, train
+
+ENV = P.ObsActionProbe(scale=0.5)
+CONFIG = PPOConfig(
+    num_envs=4,
+    unroll_length=4,
+    num_minibatches=2,
+    num_epochs=2,
+    num_updates=12,
+    policy_hidden=(8, 8),
+    value_hidden=(8, 8),
+)
+HP = HParams.create(policy_lr=3e-3, value_lr=1e-2, gamma=0.8)
+SEEDS = 2
+__all__ = ["Budget", "train"]
+KW = dict(key=jax.random.key(7), seeds=SEEDS, eval_every=4, eval_episodes=4, eval_steps=3, progress=False)
+
+
+@functools.cache
+def base_dir() -> str:
+    path = tempfile.mkdtemp(prefix="winjax-driver-")
+    atexit.register(shutil.rmtree, path, ignore_errors=True)
+    return path
+
+
+def run(name: str, **kw):
+    return train(ENV, CONFIG, HP, out_dir=f"{base_dir()}/{name}", **{**KW, **kw})
+
+
+@functools.cache
+def straight():
+    """12 updates without a break."""
+    return run("straight")
+
+
+def _ctrl_c_after_first_chunk(info):
+    if info.updates == 4:
+        signal.raise_signal(signal.SIGINT)  # what a Ctrl-C at the terminal delivers
+
+
+@functools.cache
+def interrupted():
+    """Ctrl-C during the second chunk's bookkeeping: the run saves and stops after 4 updates."""
+    return run("broken", on_chunk=_ctrl_c_after_first_chunk)
+
+
+@functools.cache
+def resumed():
+    interrupted()
+    return run("broken", resume=True)

@@ -1,0 +1,113 @@
+"""``winjax train`` / ``winjax eval``: presets, typed overrides, one-line errors, and a tiny end-to-end
+run on the C MuJoCo env that trains, resumes and evaluates its checkpoint."""
+
+import dataclasses
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from winjax import cli
+from winjax.ppo.presets import apply_overrides, preset
+
+
+def test_presets_and_typed_overrides():
+    p = preset("quick")
+    assert p.env.backend == "c" and p.ppo.num_envs == 64
+    q = apply_overrides(
+        p,
+        [
+            "ppo.num_envs=128",
+            "env.max_steps=500",
+            "hp.policy_lr=1e-4",
+            "ppo.policy_hidden=32,16",
+            "ppo.target_kl=none",
+            "ppo.normalize_obs=false",
+            "env.scene.window_size=0.5,0.4,0.03",
+            "run.eval_steps=none",
+            "hp.demo_updates=7",
+        ],
+    )
+    assert q.ppo.num_envs == 128 and q.env.max_steps == 500 and q.ppo.policy_hidden == (32, 16)
+    assert q.ppo.target_kl is None and q.ppo.normalize_obs is False
+    assert q.env.scene.window_size == (0.5, 0.4, 0.03) and q.run.eval_steps is None
+    assert q.hp.policy_lr.dtype == jnp.float32 and np.isclose(float(q.hp.policy_lr), 1e-4)
+    assert q.hp.demo_updates.dtype == jnp.int32 and int(q.hp.demo_updates) == 7
+    assert preset("paper").ppo == dataclasses.replace(preset("paper").ppo)  # frozen, comparable
+    assert preset("paper").ppo.num_envs == 1 and preset("paper").ppo.unroll_length == 4000
+    assert preset("gpu").env.backend == "mjx" and preset("gpu").ppo.num_envs >= 4096
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("ppo.num_env=3", "unknown setting ppo.num_env (did you mean 'num_envs'?)"),
+        ("ppo.num_envs=abc", "ppo.num_envs: expected an integer, got 'abc'"),
+        ("hp.policy_lr=fast", "hp.policy_lr: expected a number"),
+        ("env.max_steps=0", "EnvConfig.max_steps must be >= 1"),
+        ("ppo.num_minibatches=3", "not divisible by num_minibatches = 3"),
+        ("ppo.policy=beta", "ppo.policy: expected one of gaussian, tanh"),
+        ("num_envs=3", "must start with one of env., ppo., hp., run."),
+        ("ppo.num_envs", "not of the form section.field=value"),
+        ("env.scene=1", "env.scene is a group of settings"),
+    ],
+)
+def test_user_mistakes_are_one_clear_line(override, message, capsys):
+    assert cli.main(["train", "--show", "--set", override]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err, err
+
+
+def test_help_shows_every_default(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--help"])
+    out = capsys.readouterr().out
+    for default in ("(default: quick)", "(default: [])", "(default: False)"):
+        assert default in out
+    with pytest.raises(SystemExit):
+        cli.main(["eval", "--help"])
+    assert "(default: 32)" in capsys.readouterr().out
+
+
+def test_show_prints_the_resolved_settings(capsys):
+    assert cli.main(["train", "--preset", "paper", "--show", "--seeds", "3", "--demo-updates", "5"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["run"]["seeds"] == 3 and shown["hp"]["demo_updates"] == 5
+    assert shown["ppo"]["unroll_length"] == 4000
+
+
+TINY = [
+    "ppo.num_envs=4",
+    "ppo.unroll_length=4",
+    "ppo.num_minibatches=1",
+    "ppo.num_epochs=1",
+    "ppo.policy_hidden=8",
+    "ppo.value_hidden=8",
+    "env.max_steps=6",
+    "env.nthread=1",
+    "run.eval_every=1",
+    "run.eval_episodes=2",
+]
+
+
+def test_train_resume_and_eval_end_to_end(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    argv = ["train", "--out", out, "--no-progress", "--set", *TINY]
+    assert cli.main([*argv, "run.budget_updates=1"]) == 0
+    assert cli.main([*argv, "run.budget_updates=2"]) == 2  # an existing run needs --resume
+    assert "pass --resume" in capsys.readouterr().err
+    assert cli.main([*argv, "run.budget_updates=2", "--resume"]) == 0
+    text = capsys.readouterr().out
+    assert "after 2 updates" in text and os.path.isfile(os.path.join(out, "eval_curve.png"))
+    with open(os.path.join(out, "metrics.json")) as f:
+        evals = json.load(f)["history"]["evals"]
+    assert [e["update"] for e in evals] == [1, 2]
+    assert all(0.0 <= e["pickup_rate"] <= 1.0 for e in evals)
+    report = str(tmp_path / "eval.json")
+    assert cli.main(["eval", "--checkpoint", out, "--episodes", "2", "--steps", "3", "--json", report]) == 0
+    assert "seed 0: update 2" in capsys.readouterr().out
+    with open(report) as f:
+        assert json.load(f)["rows"][0]["update"] == 2
+    assert cli.main(["eval", "--checkpoint", str(tmp_path / "missing")]) == 2

@@ -1,0 +1,383 @@
+"""Orbax checkpoints of a whole run: the carry, the configs, the hyperparameters and the metrics history.
+
+A checkpoint directory holds one numbered step per save (the number is the updates done), each with
+three items:
+
+* ``learner``: the leaves of `LearnerState` (params, optimizer states, normaliser, update counter), so
+  a policy loads without building the environment (`load_policy`);
+* ``rest``: the leaves of the env states (C MuJoCo arrays or ``mjx.Data``), episode trackers, the run's
+  PRNG keys and the fixed eval keys;
+* ``meta``: JSON: configs, hyperparameters, driver counters and the metrics history.
+
+Leaves are saved as a flat ``{"00000": array, ...}`` dict (typed PRNG keys as their ``key_data``), and
+restored into the tree structure of a freshly built carry, so any pytree env state works and a
+structure mismatch is caught by leaf count and shapes. Saves are synchronous: the driver donates the
+carry to the next chunk, so nothing may still read it in the background. Orbax writes each step into a
+temporary directory and renames it when complete, so a save killed midway leaves the previous step the
+latest readable one (and the leftover temporary directory is ignored and cleaned up on the next start).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+
+from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.train import PPO, Carry, LearnerState, make_ppo
+from winjax.types import EnvState
+
+FORMAT_VERSION = 1
+CHECKPOINT_SUBDIR = "checkpoints"
+_ITEMS = ("learner", "rest", "meta")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Configs to and from JSON (exact: float32 values survive a round trip through Python floats).
+
+
+def _tuplify(x):
+    return tuple(_tuplify(v) for v in x) if isinstance(x, list) else x
+
+
+def ppo_config_to_json(config: PPOConfig) -> dict:
+    return dataclasses.asdict(config)
+
+
+def ppo_config_from_json(d: dict) -> PPOConfig:
+    return PPOConfig(**{k: _tuplify(v) for k, v in d.items()})
+
+
+def hparams_to_json(hp: HParams) -> dict:
+    """``{field: value or [value per seed]}``."""
+    return {f.name: np.asarray(getattr(hp, f.name)).tolist() for f in dataclasses.fields(hp)}
+
+
+def hparams_from_json(d: dict) -> HParams:
+    template = HParams.create()
+    fields = {}
+    for f in dataclasses.fields(template):
+        fields[f.name] = jnp.asarray(d[f.name], getattr(template, f.name).dtype)
+    return HParams(**fields)
+
+
+def env_to_json(env) -> dict:
+    """How to rebuild ``env``: the window env's `EnvConfig`, or just its type for other envs."""
+    try:
+        from winjax.env import core
+    except ImportError:  # pragma: no cover
+        core = None
+    if core is not None and isinstance(env, core.Env):
+        return {"kind": "window", "config": dataclasses.asdict(env.config)}
+    return {"kind": "custom", "type": f"{type(env).__module__}.{type(env).__qualname__}"}
+
+
+def env_from_json(d: dict):
+    """Rebuilds a window env from `env_to_json`'s record (other envs must be passed in by the caller)."""
+    if d.get("kind") != "window":
+        raise ValueError(
+            f"this checkpoint's env ({d.get('type', '?')}) cannot be rebuilt from the checkpoint: pass env="
+        )
+    from winjax.env import EnvConfig, make_env
+    from winjax.scene.config import SceneConfig
+
+    cfg = {k: _tuplify(v) for k, v in d["config"].items()}
+    scene = SceneConfig(**{k: _tuplify(v) for k, v in cfg.pop("scene").items()})
+    return make_env(EnvConfig(scene=scene, **cfg))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Leaves.
+
+
+def _is_key(x) -> bool:
+    return jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _flat(tree) -> dict[str, jax.Array]:
+    leaves = jax.tree.leaves(tree)
+    return {f"{i:05d}": (jax.random.key_data(x) if _is_key(x) else x) for i, x in enumerate(leaves)}
+
+
+def _abstract_flat(abstract_tree, shardings=None) -> dict[str, jax.ShapeDtypeStruct]:
+    leaves = jax.tree.leaves(abstract_tree)
+    shards = [None] * len(leaves) if shardings is None else jax.tree.leaves(shardings)
+    out = {}
+    for i, (x, s) in enumerate(zip(leaves, shards, strict=True)):
+        if _is_key(x):
+            data = jax.eval_shape(jax.random.key_data, x)
+            out[f"{i:05d}"] = jax.ShapeDtypeStruct(data.shape, data.dtype, sharding=s)
+        else:
+            out[f"{i:05d}"] = jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s)
+    return out
+
+
+def _unflat(abstract_tree, flat: dict[str, Any]):
+    leaves, treedef = jax.tree.flatten(abstract_tree)
+    if len(flat) != len(leaves):
+        raise ValueError(
+            f"checkpoint has {len(flat)} arrays where this run's state has {len(leaves)}: "
+            "it was written by a different env or config"
+        )
+    out = []
+    for i, x in enumerate(leaves):
+        v = flat[f"{i:05d}"]
+        out.append(jax.random.wrap_key_data(v) if _is_key(x) else v)
+    return jax.tree.unflatten(treedef, out)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunState:
+    """What `CheckpointStore.restore` gives back: the carry, the eval keys and the metadata."""
+
+    carry: Carry
+    eval_keys: jax.Array
+    meta: dict
+
+
+class CheckpointStore:
+    """A run's checkpoint directory (orbax `CheckpointManager`; keeps the latest ``max_to_keep`` steps)."""
+
+    def __init__(self, directory: str, max_to_keep: int = 2, read_only: bool = False):
+        self.directory = os.path.abspath(directory)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=max_to_keep,
+            create=not read_only,
+            read_only=read_only,
+            enable_async_checkpointing=False,
+            cleanup_tmp_directories=not read_only,
+        )
+        self._manager = ocp.CheckpointManager(self.directory, options=options, item_names=_ITEMS)
+
+    def latest_step(self) -> int | None:
+        return self._manager.latest_step()
+
+    def all_steps(self) -> list[int]:
+        return list(self._manager.all_steps())
+
+    def save(self, step: int, carry: Carry, eval_keys: jax.Array, meta: dict) -> None:
+        """Writes step ``step`` atomically and waits until it is on disk."""
+        rest = {"env_state": carry.env_state, "tracker": carry.tracker, "key": carry.key, "eval": eval_keys}
+        learner, rest = _flat(carry.learner), _flat(rest)
+        meta = dict(meta, leaves={"learner": len(learner), "rest": len(rest)})
+        self._manager.save(
+            step,
+            args=ocp.args.Composite(
+                learner=ocp.args.StandardSave(learner),
+                rest=ocp.args.StandardSave(rest),
+                meta=ocp.args.JsonSave(meta),
+            ),
+            force=True,
+        )
+        self._manager.wait_until_finished()
+
+    def restore_meta(self, step: int | None = None) -> dict:
+        step = self._step(step)
+        return self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+
+    def restore(
+        self,
+        abstract_carry: Carry,
+        abstract_eval_keys: jax.ShapeDtypeStruct,
+        shardings: Carry | None = None,
+        step: int | None = None,
+    ) -> RunState:
+        """Restores the carry into ``abstract_carry``'s structure (placed with ``shardings``)."""
+        step = self._step(step)
+        rest_abstract = {
+            "env_state": abstract_carry.env_state,
+            "tracker": abstract_carry.tracker,
+            "key": abstract_carry.key,
+            "eval": abstract_eval_keys,
+        }
+        rest_shardings = None
+        if shardings is not None:
+            rep = shardings.key
+            rest_shardings = {
+                "env_state": shardings.env_state,
+                "tracker": shardings.tracker,
+                "key": rep,
+                "eval": rep,
+            }
+        learner_target = _abstract_flat(
+            abstract_carry.learner, None if shardings is None else shardings.learner
+        )
+        rest_target = _abstract_flat(rest_abstract, rest_shardings)
+        got = self._restore_items(step, learner=learner_target, rest=rest_target)
+        learner = _unflat(abstract_carry.learner, got.learner)
+        rest = _unflat(rest_abstract, got.rest)
+        carry = Carry(learner=learner, env_state=rest["env_state"], tracker=rest["tracker"], key=rest["key"])
+        return RunState(carry=carry, eval_keys=rest["eval"], meta=got.meta)
+
+    def restore_learner(self, abstract_learner: LearnerState, step: int | None = None):
+        step = self._step(step)
+        got = self._restore_items(step, learner=_abstract_flat(abstract_learner))
+        return _unflat(abstract_learner, got.learner), got.meta
+
+    def _restore_items(self, step: int, **targets):
+        counts = self.restore_meta(step).get("leaves", {})
+        for name, target in targets.items():
+            if counts.get(name) != len(target):
+                raise ValueError(
+                    f"{self.directory} step {step}: item {name!r} has {counts.get(name)} arrays, this "
+                    f"run's state has {len(target)}: the checkpoint was written by a different env or config"
+                )
+        args = {name: ocp.args.StandardRestore(target) for name, target in targets.items()}
+        return self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore(), **args))
+
+    def _step(self, step: int | None) -> int:
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        return step
+
+    def close(self) -> None:
+        self._manager.close()
+
+    def __enter__(self) -> CheckpointStore:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def resolve_checkpoint_dir(path: str) -> str:
+    """Accepts a run's ``--out`` directory or its ``checkpoints`` subdirectory."""
+    path = os.path.abspath(os.path.expanduser(str(path)))
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"no such checkpoint directory: {path}")
+    sub = os.path.join(path, CHECKPOINT_SUBDIR)
+    return sub if os.path.isdir(sub) else path
+
+
+# ---------------------------------------------------------------------------------------------------
+# Loading for evaluation.
+
+
+@dataclasses.dataclass(frozen=True)
+class _ShapeEnv:
+    """Stands in for an env where only the observation and action sizes matter (building a learner)."""
+
+    observation_size: int
+    action_size: int
+
+    def reset(self, key: jax.Array) -> EnvState:
+        obs = jnp.zeros((self.observation_size,), jnp.float32)
+        false = jnp.zeros((), bool)
+        zero = jnp.zeros((), jnp.int32)
+        return EnvState(None, obs, jnp.zeros(()), false, false, obs, zero, None, key, zero)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:  # pragma: no cover
+        return state
+
+
+def abstract_learner(config: PPOConfig, hp: HParams, obs_size: int, act_size: int) -> LearnerState:
+    """The shapes of a `LearnerState` (with hp's leading seed axis, if any), without an environment."""
+    ppo = make_ppo(_ShapeEnv(obs_size, act_size), config)
+    seeds = np.shape(hp.policy_lr)
+    init = lambda k, h: ppo.init(k, h).learner  # noqa: E731
+    if seeds:
+        return jax.eval_shape(jax.vmap(init), jax.random.split(jax.random.key(0), seeds[0]), hp)
+    return jax.eval_shape(init, jax.random.key(0), hp)
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """A saved run, loaded for evaluation: `load_checkpoint`'s result.
+
+    Attributes:
+        path: the checkpoint directory.
+        step: updates done at this checkpoint.
+        config: the run's `PPOConfig`.
+        hparams: its `HParams` (a leading seed axis of size ``seeds``).
+        learner: `LearnerState` with a leading seed axis ``[S, ...]``.
+        meta: the JSON metadata (env record, driver state, metrics history under ``history``).
+    """
+
+    path: str
+    step: int
+    config: PPOConfig
+    hparams: HParams
+    learner: LearnerState
+    meta: dict
+
+    @property
+    def seeds(self) -> int:
+        return int(self.meta["seeds"])
+
+    @property
+    def history(self) -> dict:
+        return self.meta["history"]
+
+    def seed_learner(self, seed: int = 0) -> LearnerState:
+        if not 0 <= seed < self.seeds:
+            raise ValueError(f"seed {seed} out of range: the checkpoint has {self.seeds} seed(s)")
+        return jax.tree.map(lambda x: x[seed], self.learner)
+
+    def make_env(self):
+        """Rebuilds the run's environment from its recorded `EnvConfig` (window env only)."""
+        return env_from_json(self.meta["env"])
+
+    def ppo(self, env=None) -> PPO:
+        return make_ppo(self.make_env() if env is None else env, self.config)
+
+    def policy(self, seed: int = 0) -> Callable[..., jax.Array]:
+        """``policy(obs[..., obs], key=None) -> action[..., act]`` in [-1, 1]; deterministic without a key."""
+        sizes = self.meta["sizes"]
+        ppo = make_ppo(_ShapeEnv(sizes["obs"], sizes["act"]), self.config)
+        learner = self.seed_learner(seed)
+
+        @jax.jit
+        def act(obs, key=None):
+            return ppo.act(learner, jnp.asarray(obs, jnp.float32), key)
+
+        return act
+
+
+def load_checkpoint(path: str, step: int | None = None) -> Checkpoint:
+    """Loads a run's checkpoint for evaluation in one call (no env is built until asked).
+
+    Args:
+        path: the run's ``out`` directory or its ``checkpoints`` subdirectory.
+        step: which step (default: the latest).
+    """
+    directory = resolve_checkpoint_dir(path)
+    with CheckpointStore(directory, read_only=True) as store:
+        meta = store.restore_meta(step)
+        if meta.get("format") != FORMAT_VERSION:
+            raise ValueError(f"{directory}: checkpoint format {meta.get('format')} != {FORMAT_VERSION}")
+        config = ppo_config_from_json(meta["ppo"])
+        hp = hparams_from_json(meta["hparams"])
+        abstract = abstract_learner(config, hp, meta["sizes"]["obs"], meta["sizes"]["act"])
+        learner, _ = store.restore_learner(abstract, step)
+        step = store._step(step)
+    return Checkpoint(path=directory, step=step, config=config, hparams=hp, learner=learner, meta=meta)
+
+
+def load_policy(path: str, seed: int = 0, step: int | None = None) -> Callable[..., jax.Array]:
+    """The deterministic policy of a checkpoint: ``policy(obs, key=None) -> action`` (see `Checkpoint.policy`)."""
+    return load_checkpoint(path, step).policy(seed)
+
+
+__all__ = [
+    "CHECKPOINT_SUBDIR",
+    "Checkpoint",
+    "CheckpointStore",
+    "RunState",
+    "abstract_learner",
+    "env_from_json",
+    "env_to_json",
+    "hparams_from_json",
+    "hparams_to_json",
+    "load_checkpoint",
+    "load_policy",
+    "ppo_config_from_json",
+    "ppo_config_to_json",
+    "resolve_checkpoint_dir",
+]

@@ -1,0 +1,496 @@
+"""The training driver: jitted chunks of K updates, with evaluation, records, checkpoints and stopping.
+
+`make_train` is a whole run in one program; the driver cuts the same run into chunks so that between
+them it can evaluate the deterministic policy on fixed start states, show progress, write metrics,
+save a checkpoint and stop at a success threshold or a budget. A chunk is
+``jit(vmap(scan(update, K)))`` over ``S`` seeds, its carry donated (updated in place, never copied), and
+placed on a `Mesh` over envs (`winjax.ppo.sharding`). Everything a chunk reads is in the checkpoint,
+and the eval keys are fixed at the start, so an interrupted and resumed run computes exactly what an
+uninterrupted one does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from winjax.ppo import checkpoint as ckpt
+from winjax.ppo import records
+from winjax.ppo.config import HParams, PPOConfig, stack_hparams
+from winjax.ppo.demo import DemoSet
+from winjax.ppo.evaluation import EvalMetrics, evaluate
+from winjax.ppo.sharding import carry_shardings, check_divisible, make_mesh, replicated
+from winjax.ppo.train import PPO, Carry, LearnerState, UpdateMetrics, make_ppo
+
+
+@dataclasses.dataclass(frozen=True)
+class StopCriteria:
+    """When a run has learned enough.
+
+    Attributes:
+        success_rate: stop once every seed's eval success rate is at least this (None: never) ...
+        patience: ... for this many consecutive evals.
+        eval_return: alternatively (envs without task flags), every seed's eval return at least this.
+    """
+
+    success_rate: float | None = 0.9
+    patience: int = 3
+    eval_return: float | None = None
+
+    def __post_init__(self):
+        if self.patience < 1:
+            raise ValueError(f"StopCriteria.patience must be >= 1, got {self.patience}")
+
+    def met(self, evals: Sequence[dict]) -> bool:
+        """Whether one eval (its rows, one per seed) meets the criteria."""
+        checks = []
+        if self.success_rate is not None:
+            checks.append(all((r["success_rate"] or 0.0) >= self.success_rate for r in evals))
+        if self.eval_return is not None:
+            checks.append(all((r["episode_return"] or -math.inf) >= self.eval_return for r in evals))
+        return bool(checks) and any(checks)
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """The most a run may spend (each limit optional; the run stops at the first one reached).
+
+    Attributes:
+        updates: total updates (None: ``PPOConfig.num_updates``).
+        env_steps: total env steps per seed.
+        seconds: wall-clock seconds of training and evaluation, summed over resumed sessions.
+    """
+
+    updates: int | None = None
+    env_steps: int | None = None
+    seconds: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class ChunkInfo:
+    """What an ``on_chunk`` callback sees after each chunk (host values)."""
+
+    updates: int
+    env_steps: int
+    evals: list[dict]
+    steps_per_s: float
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RunResult:
+    """The outcome of `train`.
+
+    Attributes:
+        ppo: the run's `PPO` (env, config, networks, demos).
+        carry: final `Carry` with a leading seed axis ``[S, ...]``.
+        hparams: `HParams` ``[S]``.
+        history: ``{"updates": rows, "evals": rows, "timing": rows}`` (see `winjax.ppo.records`).
+        stop_reason: ``"threshold"``, ``"budget"`` or ``"interrupted"``.
+        updates: updates done.
+        env_steps: env steps per seed.
+        out_dir: where files and checkpoints went (None: nowhere).
+        compile_s: seconds spent compiling the chunk program(s) in this session.
+        wall_s: seconds of this session's training loop (compiles excluded).
+    """
+
+    ppo: PPO
+    carry: Carry
+    hparams: HParams
+    history: dict
+    stop_reason: str
+    updates: int
+    env_steps: int
+    out_dir: str | None
+    compile_s: float
+    wall_s: float
+
+    @property
+    def seeds(self) -> int:
+        return int(np.shape(self.hparams.policy_lr)[0])
+
+    @property
+    def evals(self) -> list[dict]:
+        return self.history["evals"]
+
+    def final_eval(self) -> list[dict]:
+        """The last eval's rows (one per seed)."""
+        if not self.evals:
+            return []
+        last = self.evals[-1]["update"]
+        return [r for r in self.evals if r["update"] == last]
+
+    def learner(self, seed: int = 0) -> LearnerState:
+        return jax.tree.map(lambda x: x[seed], self.carry.learner)
+
+    def policy(self, seed: int = 0) -> Callable[..., jax.Array]:
+        """``policy(obs, key=None) -> action``: deterministic without a key."""
+        learner, ppo = self.learner(seed), self.ppo
+        return jax.jit(lambda obs, key=None: ppo.act(learner, obs, key))
+
+
+def seed_hparams(hparams: HParams, seeds: int) -> HParams:
+    """``[S]``-stacked hyperparameters: scalars repeated, already-stacked ones checked."""
+    shape = np.shape(hparams.policy_lr)
+    if shape == ():
+        return stack_hparams([hparams] * seeds)
+    if seeds not in (1, shape[0]):
+        raise ValueError(f"hparams are stacked for {shape[0]} settings but seeds = {seeds}")
+    return hparams
+
+
+def _strip_weak(tree):
+    """Fixes dtypes (no weak types), so a restored carry hits the same compiled program as a fresh one."""
+    return jax.tree.map(
+        lambda x: x if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else jnp.asarray(x, x.dtype), tree
+    )
+
+
+class _InterruptFlag:
+    """The first Ctrl-C asks the loop to stop after the running chunk (and save); a second one aborts."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            "\nwinjax: interrupted: finishing the running chunk, saving and stopping (Ctrl-C again aborts)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def _eval_steps_default(env) -> int:
+    cfg = getattr(env, "config", None)
+    return int(getattr(cfg, "max_steps", 100))
+
+
+def _mean_row(rows: Sequence[dict], key: str) -> float:
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def train(
+    env,
+    config: PPOConfig,
+    hparams: HParams,
+    demos: DemoSet | None = None,
+    *,
+    key: jax.Array,
+    seeds: int = 1,
+    out_dir: str | None = None,
+    eval_every: int = 10,
+    eval_episodes: int = 16,
+    eval_steps: int | None = None,
+    stop: StopCriteria | None = None,
+    budget: Budget | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    devices: Sequence[jax.Device] | None = None,
+    checkpoint_every: int = 1,
+    max_to_keep: int = 2,
+    tensorboard: bool = True,
+    on_chunk: Callable[[ChunkInfo], None] | None = None,
+) -> RunResult:
+    """Trains ``S`` seeds of PPO in chunks of ``eval_every`` updates, evaluating between chunks.
+
+    Args:
+        env: satisfies `winjax.types.Env` (single-env functions).
+        config: static PPO configuration.
+        hparams: `HParams`, scalar (shared by all seeds) or stacked ``[S]``.
+        demos: optional `DemoSet` for mode M2.
+        key: the run's PRNG key (seed ``s`` trains from ``split(key_init, S)[s]``).
+        seeds: S, seeds trained side by side in one program (``jax.vmap``).
+        out_dir: directory for CSV/JSON/TensorBoard records, the plot and the checkpoints (None: none).
+        eval_every: K, updates per chunk; an eval follows every chunk.
+        eval_episodes: eval start states (fixed for the run).
+        eval_steps: eval horizon in control steps (default: the env's ``max_steps``).
+        stop: success threshold (default `StopCriteria()`).
+        budget: limits (default: ``config.num_updates`` updates).
+        resume: continue from ``out_dir``'s latest checkpoint (a fresh start if it has none).
+        progress: show a tqdm bar.
+        devices: devices for the env-axis mesh (default: all).
+        checkpoint_every: chunks between checkpoints (the last chunk is always saved).
+        max_to_keep: checkpoints kept.
+        tensorboard: write TensorBoard events when ``tensorboardX`` is importable.
+        on_chunk: called after each chunk's eval with a `ChunkInfo`.
+
+    Returns:
+        A `RunResult`.
+
+    Raises:
+        ValueError: ``out_dir`` already holds a checkpoint and ``resume`` is False, the checkpoint was
+            written with other settings, or the envs do not split over the devices.
+    """
+    stop = StopCriteria() if stop is None else stop
+    budget = Budget() if budget is None else budget
+    if eval_every < 1 or eval_episodes < 1 or checkpoint_every < 1:
+        raise ValueError("eval_every, eval_episodes and checkpoint_every must be >= 1")
+    eval_steps = _eval_steps_default(env) if eval_steps is None else int(eval_steps)
+    max_updates = config.num_updates if budget.updates is None else int(budget.updates)
+    if budget.env_steps is not None:
+        max_updates = min(max_updates, math.ceil(budget.env_steps / config.env_steps_per_update))
+
+    ppo = make_ppo(env, config, demos)
+    hp = seed_hparams(hparams, seeds)
+    n_seeds = int(np.shape(hp.policy_lr)[0])
+    mesh = make_mesh(devices)
+    check_divisible(config.num_envs, mesh)
+    rep = replicated(mesh)
+
+    key_init, key_eval = jax.random.split(key)
+    seed_keys = jax.random.split(key_init, n_seeds)
+    init_fn = jax.vmap(ppo.init)
+    abstract = jax.eval_shape(init_fn, seed_keys, hp)
+    shardings = carry_shardings(abstract, mesh)
+    hp = jax.device_put(hp, rep)
+
+    run_settings = {"eval_every": eval_every, "eval_episodes": eval_episodes, "eval_steps": eval_steps}
+    meta_static = {
+        "format": ckpt.FORMAT_VERSION,
+        "ppo": ckpt.ppo_config_to_json(config),
+        "hparams": ckpt.hparams_to_json(hp),
+        "env": ckpt.env_to_json(env),
+        "sizes": {"obs": int(env.observation_size), "act": int(env.action_size)},
+        "seeds": n_seeds,
+        "demos": None if demos is None else list(demos.mask.shape),
+        "run": run_settings,
+    }
+    # Through JSON once, so that it compares equal to what a checkpoint gives back (tuples become lists).
+    meta_static = json.loads(json.dumps(meta_static))
+
+    store = None
+    if out_dir is not None:
+        out_dir = os.path.abspath(out_dir)
+        store = ckpt.CheckpointStore(os.path.join(out_dir, ckpt.CHECKPOINT_SUBDIR), max_to_keep=max_to_keep)
+
+    history = {"updates": [], "evals": [], "timing": []}
+    driver = {"updates": 0, "chunks": 0, "streak": 0, "elapsed_s": 0.0, "stop_reason": None}
+    latest = None if store is None else store.latest_step()
+    if latest is not None and not resume:
+        store.close()
+        raise ValueError(
+            f"{out_dir} already holds a checkpoint (update {latest}): pass --resume (resume=True) to "
+            "continue it, or choose another --out"
+        )
+    if latest is not None:
+        abstract_eval = jax.eval_shape(lambda k: jax.random.split(k, eval_episodes), key_eval)
+        saved = store.restore_meta(latest)
+        _check_same_run(saved, meta_static, out_dir)
+        state = store.restore(abstract, abstract_eval, shardings, latest)
+        carry, eval_keys = state.carry, state.eval_keys
+        history = state.meta["history"]
+        driver = state.meta["driver"]
+    else:
+        if resume and out_dir is not None:
+            print(f"winjax: no checkpoint in {out_dir} yet: starting a fresh run", file=sys.stderr)
+        carry = jax.jit(lambda k, h: _strip_weak(init_fn(k, h)), out_shardings=shardings)(seed_keys, hp)
+        eval_keys = jax.device_put(jax.random.split(key_eval, eval_episodes), rep)
+
+    def chunk(carry: Carry, hp: HParams, length: int):
+        def one_seed(c: Carry, h: HParams):
+            demo_rows = ppo.prepare_demos(h)
+            return jax.lax.scan(lambda cc, _: ppo.update(cc, h, demo_rows), c, None, length=length)
+
+        new_carry, metrics = jax.vmap(one_seed)(carry, hp)
+        return _strip_weak(new_carry), metrics
+
+    compile_s = 0.0
+
+    @functools.cache
+    def chunk_program(length: int):
+        nonlocal compile_s
+        t0 = time.perf_counter()
+        fn = jax.jit(
+            functools.partial(chunk, length=length),
+            in_shardings=(shardings, rep),
+            out_shardings=(shardings, rep),
+            donate_argnums=0,
+        )
+        compiled = fn.lower(abstract_with(shardings), hp).compile()
+        compile_s += time.perf_counter() - t0
+        return compiled
+
+    def abstract_with(sh):
+        return jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, sh)
+
+    eval_program = jax.jit(
+        jax.vmap(lambda learner, keys: evaluate(ppo, learner, keys, eval_steps), (0, None))
+    )
+
+    files = None if out_dir is None else records.RunFiles(out_dir, history, tensorboard=tensorboard)
+    bar = _progress_bar(progress, max_updates, driver["updates"])
+    per_update = config.env_steps_per_update
+    loop_s = 0.0
+    saved_at = latest
+
+    def save():
+        nonlocal saved_at
+        if store is not None and saved_at != driver["updates"]:
+            meta = dict(meta_static, driver=driver, history=history)
+            store.save(driver["updates"], carry, eval_keys, meta)
+            saved_at = driver["updates"]
+            if files is not None:
+                files.json(dict(meta_static, driver=driver, history=history))
+
+    try:
+        with _InterruptFlag() as interrupt:
+            while True:
+                reason = None
+                if driver["streak"] >= stop.patience:
+                    reason = "threshold"
+                elif driver["updates"] >= max_updates:
+                    reason = "budget"
+                elif budget.seconds is not None and driver["elapsed_s"] >= budget.seconds:
+                    reason = "budget"
+                elif interrupt.requested:
+                    reason = "interrupted"
+                if reason is not None:
+                    driver["stop_reason"] = reason
+                    break
+
+                length = min(eval_every, max_updates - driver["updates"])
+                program = chunk_program(length)
+                t0 = time.perf_counter()
+                carry, metrics = program(carry, hp)
+                metrics: UpdateMetrics = jax.device_get(metrics)
+                chunk_s = time.perf_counter() - t0
+                t1 = time.perf_counter()
+                ev: EvalMetrics = jax.device_get(eval_program(carry.learner, eval_keys))
+                eval_s = time.perf_counter() - t1
+
+                first = driver["updates"]
+                done = first + length
+                update_ids = list(range(first, done))
+                update_rows = records.rows_from_tree(
+                    metrics,
+                    {"update": update_ids, "env_steps": [(u + 1) * per_update for u in update_ids]},
+                    n_seeds,
+                    axis_updates=True,
+                )
+                eval_rows = records.rows_from_tree(
+                    ev, {"update": done, "env_steps": done * per_update}, n_seeds, axis_updates=False
+                )
+                steps_per_s = n_seeds * length * per_update / chunk_s
+                history["updates"].extend(update_rows)
+                history["evals"].extend(eval_rows)
+                history["timing"].append(
+                    {"update": done, "chunk_s": chunk_s, "eval_s": eval_s, "env_steps_per_s": steps_per_s}
+                )
+                driver["updates"] = done
+                driver["chunks"] += 1
+                driver["elapsed_s"] += chunk_s + eval_s
+                driver["streak"] = driver["streak"] + 1 if stop.met(eval_rows) else 0
+                loop_s += chunk_s + eval_s
+
+                bad = int(np.sum(metrics.nonfinite_rows))
+                if bad:
+                    _write(
+                        bar,
+                        f"winjax: warning: updates {first}-{done - 1}: {bad} rollout rows had a non-finite "
+                        "reward or observation and were left out of training",
+                    )
+                if files is not None:
+                    files.updates(update_rows)
+                    files.evals(eval_rows)
+                _progress(bar, length, steps_per_s, eval_rows)
+                if store is not None and driver["chunks"] % checkpoint_every == 0:
+                    save()
+                if on_chunk is not None:
+                    on_chunk(ChunkInfo(done, done * per_update, eval_rows, steps_per_s))
+        save()
+    finally:
+        if bar is not None:
+            bar.close()
+        if files is not None:
+            files.json(dict(meta_static, driver=driver, history=history))
+            if history["evals"]:
+                records.plot_evals(
+                    history["evals"], os.path.join(out_dir, records.PLOT_PNG), title=os.path.basename(out_dir)
+                )
+            files.close()
+        if store is not None:
+            store.close()
+    return RunResult(
+        ppo=ppo,
+        carry=carry,
+        hparams=hp,
+        history=history,
+        stop_reason=driver["stop_reason"],
+        updates=driver["updates"],
+        env_steps=driver["updates"] * per_update,
+        out_dir=out_dir,
+        compile_s=compile_s,
+        wall_s=loop_s,
+    )
+
+
+def _check_same_run(saved: dict, current: dict, out_dir: str) -> None:
+    """A resumed run must compute what the saved one did: same configs, hyperparameters and evals."""
+    diffs = []
+    for name in ("ppo", "hparams", "env", "sizes", "seeds", "demos", "run"):
+        if saved.get(name) != current.get(name):
+            if isinstance(current.get(name), dict) and isinstance(saved.get(name), dict):
+                keys = sorted(
+                    k
+                    for k in set(saved[name]) | set(current[name])
+                    if saved[name].get(k) != current[name].get(k)
+                )
+                diffs.append(f"{name}: " + ", ".join(keys))
+            else:
+                diffs.append(f"{name}: {saved.get(name)} != {current.get(name)}")
+    if diffs:
+        raise ValueError(
+            f"cannot resume {out_dir}: its checkpoint was written with other settings ({'; '.join(diffs)})"
+        )
+
+
+def _progress_bar(enabled: bool, total: int, initial: int):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, file=sys.stderr)
+
+
+def _write(bar, msg: str) -> None:
+    if bar is not None:
+        bar.write(msg, file=sys.stderr)
+    else:
+        print(msg, file=sys.stderr)
+
+
+def _progress(bar, n: int, steps_per_s: float, eval_rows: Sequence[dict]) -> None:
+    if bar is None:
+        return
+    post = {"steps/s": f"{steps_per_s:,.0f}", "ret": f"{_mean_row(eval_rows, 'episode_return'):.3g}"}
+    if eval_rows and eval_rows[0].get("success_rate") is not None:
+        post["success"] = f"{_mean_row(eval_rows, 'success_rate'):.2f}"
+        post["pickup"] = f"{_mean_row(eval_rows, 'pickup_rate'):.2f}"
+        post["collide"] = f"{_mean_row(eval_rows, 'collision_rate'):.2f}"
+    bar.set_postfix(post, refresh=False)
+    bar.update(n)

@@ -1,0 +1,171 @@
+"""Host-side metric records of a run: rows as plain dicts, CSV and JSON files, TensorBoard, a plot.
+
+History rows are JSON-ready dicts (Python ints, floats, bools; NaN stored as None), one per update
+and seed (``updates``) and one per eval and seed (``evals``). They go into the checkpoint, so a resumed
+run rewrites its files from the checkpoint's history and continues them exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+UPDATES_CSV = "updates.csv"
+EVALS_CSV = "evals.csv"
+METRICS_JSON = "metrics.json"
+PLOT_PNG = "eval_curve.png"
+
+
+def _py(x):
+    """A numpy scalar as a JSON-ready Python value (NaN and inf as None)."""
+    v = np.asarray(x).item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def rows_from_tree(tree, prefix: dict, seeds: int, axis_updates: bool) -> list[dict]:
+    """Rows from a host copy of a metrics struct.
+
+    Args:
+        tree: a flax struct of numpy arrays, ``[S, U]`` per field (``axis_updates``) or ``[S]``.
+        prefix: fields put first in each row; values may be lists indexed ``[u]`` (``axis_updates``).
+        seeds: S.
+        axis_updates: whether the arrays have the update axis.
+    """
+    fields = {k: np.asarray(v) for k, v in vars(tree).items()}
+    rows = []
+    n = next(iter(fields.values())).shape[1] if axis_updates else 1
+    for u in range(n):
+        for s in range(seeds):
+            row = {k: (v[u] if isinstance(v, list) else v) for k, v in prefix.items()}
+            row["seed"] = s
+            for k, v in fields.items():
+                row[k] = _py(v[s, u] if axis_updates else v[s])
+            rows.append(row)
+    return rows
+
+
+class RunFiles:
+    """Writes ``updates.csv``, ``evals.csv`` and ``metrics.json`` under ``out_dir`` (and TensorBoard events
+    under ``out_dir/tb`` when ``tensorboardX`` is importable)."""
+
+    def __init__(self, out_dir: str, history: dict, tensorboard: bool = True):
+        self.out_dir = out_dir
+        os.makedirs(out_dir, exist_ok=True)
+        self._columns: dict[str, list[str]] = {}
+        # Rewritten from the history: a resumed run drops rows written after its checkpoint.
+        for name, rows in ((UPDATES_CSV, history["updates"]), (EVALS_CSV, history["evals"])):
+            self._rewrite(name, rows)
+        self._tb = None
+        if tensorboard:
+            try:
+                from tensorboardX import SummaryWriter
+            except ImportError:
+                SummaryWriter = None
+            if SummaryWriter is not None:
+                last = history["updates"][-1]["env_steps"] if history["updates"] else None
+                self._tb = SummaryWriter(os.path.join(out_dir, "tb"), purge_step=last)
+
+    def _rewrite(self, name: str, rows: Sequence[dict]) -> None:
+        path = os.path.join(self.out_dir, name)
+        with open(path, "w", newline="") as f:
+            if rows:
+                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+                self._columns[name] = list(rows[0])
+
+    def append(self, name: str, rows: Sequence[dict]) -> None:
+        if not rows:
+            return
+        path = os.path.join(self.out_dir, name)
+        new = name not in self._columns
+        if new:
+            self._columns[name] = list(rows[0])
+        with open(path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self._columns[name])
+            if new:
+                writer.writeheader()
+            writer.writerows(rows)
+
+    def updates(self, rows: Sequence[dict]) -> None:
+        self.append(UPDATES_CSV, rows)
+        self._scalars("train", rows)
+
+    def evals(self, rows: Sequence[dict]) -> None:
+        self.append(EVALS_CSV, rows)
+        self._scalars("eval", rows)
+
+    def _scalars(self, group: str, rows: Sequence[dict]) -> None:
+        """Means over seeds, one point per env-step count."""
+        if self._tb is None:
+            return
+        by_step: dict[int, list[dict]] = {}
+        for r in rows:
+            by_step.setdefault(r["env_steps"], []).append(r)
+        for step, rs in by_step.items():
+            for k in rs[0]:
+                if k in ("seed", "env_steps", "update"):
+                    continue
+                vals = [r[k] for r in rs if isinstance(r[k], (int, float)) and not isinstance(r[k], bool)]
+                if vals:
+                    self._tb.add_scalar(f"{group}/{k}", float(np.mean(vals)), step)
+
+    def json(self, payload: dict) -> None:
+        path = os.path.join(self.out_dir, METRICS_JSON)
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(payload, f)
+        os.replace(tmp, path)  # never a half-written file
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+
+
+def plot_evals(evals: Sequence[dict], path: str, title: str = "") -> str:
+    """Plots the eval curve (rates and return against env steps, mean over seeds) to a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = sorted({r["env_steps"] for r in evals})
+
+    def mean(key):
+        out = []
+        for s in steps:
+            vals = [r[key] for r in evals if r["env_steps"] == s and r[key] is not None]
+            out.append(np.mean(vals) if vals else np.nan)
+        return np.array(out)
+
+    fig, (ax_rate, ax_ret) = plt.subplots(1, 2, figsize=(10, 3.6))
+    x = np.array(steps, float)
+    for key, label in (
+        ("success_rate", "success"),
+        ("pickup_rate", "pickup"),
+        ("collision_rate", "collision"),
+    ):
+        y = mean(key)
+        if np.any(np.isfinite(y)):
+            ax_rate.plot(x, y, marker=".", label=label)
+    ax_rate.set_ylim(-0.02, 1.02)
+    ax_rate.set_xlabel("env steps (per seed)")
+    ax_rate.set_ylabel("rate over eval episodes")
+    if ax_rate.lines:
+        ax_rate.legend()
+    ax_ret.plot(x, mean("episode_return"), marker=".", color="k")
+    ax_ret.set_xlabel("env steps (per seed)")
+    ax_ret.set_ylabel("eval return (deterministic policy)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

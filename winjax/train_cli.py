@@ -1,0 +1,268 @@
+"""``winjax train`` and ``winjax eval``: the sub-commands' parsers and handlers (registered by `winjax.cli`).
+
+Nothing here imports JAX at module level: `winjax.cli.main` sets up the process before JAX starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+
+DEMOSET_FIELDS = ("obs", "action", "reward", "value", "log_prob", "next_obs", "mask")
+
+
+def add_parsers(sub) -> None:
+    """Adds the ``train`` and ``eval`` sub-parsers to ``sub`` (an ``add_subparsers`` result)."""
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    t = sub.add_parser(
+        "train",
+        help="train PPO (optionally with demonstrations, mode M2)",
+        formatter_class=fmt,
+        description=(
+            "Train PPO on the window task. Presets: quick (a 2-core CPU: C MuJoCo, 64 envs, "
+            "under 10 minutes), paper (the paper's batch shape: one env, 4000 steps per update), gpu "
+            "(4096 MJX envs). Settings the preset fixes can be changed with --set section.field=value, "
+            "sections env (EnvConfig, env.scene.* for SceneConfig), ppo (PPOConfig), hp (HParams) and "
+            "run (the driver); --show prints them all."
+        ),
+    )
+    t.add_argument("--preset", choices=("quick", "paper", "gpu"), default="quick", help="base settings")
+    t.add_argument("--out", default=None, help="output directory; None: out/train-<preset>")
+    t.add_argument(
+        "--demos", default=None, help="demonstrations (mode M2): a .npz file or a folder of them (demos/)"
+    )
+    t.add_argument(
+        "--demo-updates",
+        type=int,
+        default=None,
+        help="N, updates with demos; None: the preset's hp.demo_updates",
+    )
+    t.add_argument(
+        "--seeds", type=int, default=None, help="seeds trained at once; None: the preset's run.seeds"
+    )
+    t.add_argument("--seed", type=int, default=None, help="base seed; None: the preset's run.seed")
+    t.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    t.add_argument(
+        "--set",
+        dest="overrides",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="KEY=VALUE",
+        help="overrides, e.g. ppo.num_envs=128 env.max_steps=500 hp.policy_lr=1e-4",
+    )
+    t.add_argument("--show", action="store_true", help="print the resolved settings and exit")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(fn=cmd_train)
+
+    e = sub.add_parser("eval", help="evaluate a checkpoint's deterministic policy", formatter_class=fmt)
+    e.add_argument("--checkpoint", required=True, help="a run's --out directory (or its checkpoints/)")
+    e.add_argument("--episodes", type=int, default=32, help="eval start states")
+    e.add_argument("--steps", type=int, default=None, help="eval horizon; None: the env's max_steps")
+    e.add_argument("--seed", type=int, default=1234, help="seed of the eval start states")
+    e.add_argument("--step", type=int, default=None, help="checkpoint step; None: the latest")
+    e.add_argument("--json", default=None, help="also write the results to this JSON file")
+    e.set_defaults(fn=cmd_eval)
+
+
+def resolve_preset(args):
+    """The preset with ``--set`` overrides and the dedicated flags applied."""
+    from winjax.ppo.presets import apply_overrides, preset
+
+    p = apply_overrides(preset(args.preset), args.overrides)
+    run = p.run
+    if args.seeds is not None:
+        run = dataclasses.replace(run, seeds=args.seeds)
+    if args.seed is not None:
+        run = dataclasses.replace(run, seed=args.seed)
+    hp = p.hp
+    if args.demo_updates is not None:
+        if args.demo_updates < 0:
+            raise ValueError(f"--demo-updates must be >= 0, got {args.demo_updates}")
+        import jax.numpy as jnp
+
+        hp = hp.replace(demo_updates=jnp.asarray(args.demo_updates, jnp.int32))
+    return dataclasses.replace(p, run=run, hp=hp)
+
+
+def load_demo_set(path: str, env, config, hp):
+    """A `DemoSet` from ``path``.
+
+    Two formats: an ``.npz`` holding the `DemoSet` fields themselves (obs, action, reward, value,
+    log_prob, next_obs, mask), or a recorded demonstration set of `winjax.demos` (converted with the
+    paper's preprocessing into ``config.demo_slot`` rows per demonstration).
+    """
+    import numpy as np
+
+    from winjax.ppo.demo import DemoSet
+
+    if os.path.isdir(path):
+        from winjax.demos.bundled import load_bundled
+
+        return _preprocess(load_bundled(env, folder=path), env, config, hp)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no such demonstration file: {path}")
+    with np.load(path, allow_pickle=False) as z:
+        names = set(z.files)
+        if set(DEMOSET_FIELDS) <= names:
+            arrays = {k: np.asarray(z[k]) for k in DEMOSET_FIELDS}
+            arrays["mask"] = arrays["mask"].astype(bool)
+            return DemoSet(**{k: np.asarray(v, np.float32) if k != "mask" else v for k, v in arrays.items()})
+    from winjax.demos.io import load_demos
+
+    return _preprocess(load_demos(path, env), env, config, hp)
+
+
+def _preprocess(demos, env, config, hp):
+    """The paper's preprocessing of recorded demos into ``config.demo_slot`` rows per demonstration."""
+    import numpy as np
+
+    from winjax.demos.preprocess import to_demo_set
+
+    demo_set, _ = to_demo_set(
+        demos,
+        np.asarray(env.consts.max_delta),
+        n_rows=config.demo_slot,
+        gamma=float(hp.gamma),
+        step_penalty=env.config.step_penalty,
+    )
+    return demo_set
+
+
+def cmd_train(args) -> int:
+    p = resolve_preset(args)
+    out = args.out or os.path.join("out", f"train-{p.name}")
+    if args.show:
+        from winjax.ppo.checkpoint import hparams_to_json
+
+        print(
+            json.dumps(
+                {
+                    "env": dataclasses.asdict(p.env),
+                    "ppo": dataclasses.asdict(p.ppo),
+                    "hp": hparams_to_json(p.hp),
+                    "run": dataclasses.asdict(p.run),
+                    "out": out,
+                },
+                indent=1,
+                default=str,
+            )
+        )
+        return 0
+
+    import jax
+
+    from winjax.env import make_env
+    from winjax.ppo.driver import Budget, StopCriteria, train
+    from winjax.ppo.presets import describe
+
+    env = make_env(p.env)
+    demos = None
+    if args.demos:
+        if p.env.observation != "paper":
+            raise ValueError(
+                "demonstrations hold the paper's 21-number observation: add --set env.observation=paper"
+            )
+        if p.ppo.demo_slot == 0:
+            raise ValueError("--demos needs a demo slot: add --set ppo.demo_slot=ROWS")
+        demos = load_demo_set(args.demos, env, p.ppo, p.hp)
+    else:
+        # M1: no demos, so N has no effect; recorded as 0 so that the checkpoint says what ran.
+        p = dataclasses.replace(p, hp=p.hp.replace(demo_updates=jax.numpy.zeros((), "int32")))
+    r = p.run
+    mode = "M2" if demos is not None else "M1"
+    print(
+        f"winjax: {describe(p)}, {mode}, {r.seeds} seed(s), backend {env.backend} -> {out}", file=sys.stderr
+    )
+    result = train(
+        env,
+        p.ppo,
+        p.hp,
+        demos,
+        key=jax.random.key(r.seed),
+        seeds=r.seeds,
+        out_dir=out,
+        eval_every=r.eval_every,
+        eval_episodes=r.eval_episodes,
+        eval_steps=r.eval_steps,
+        stop=StopCriteria(success_rate=r.success_threshold, patience=r.patience),
+        budget=Budget(
+            updates=r.budget_updates,
+            env_steps=r.budget_env_steps,
+            seconds=None if r.budget_minutes is None else 60.0 * r.budget_minutes,
+        ),
+        resume=args.resume,
+        progress=not args.no_progress,
+        checkpoint_every=r.checkpoint_every,
+    )
+    _print_summary(result)
+    return 0 if result.stop_reason != "interrupted" else 130
+
+
+def _print_summary(result) -> None:
+    import numpy as np
+
+    from winjax.ppo.records import PLOT_PNG
+
+    evals = result.evals
+    timing = result.history["timing"]
+    rate = np.mean([t["env_steps_per_s"] for t in timing[1:] or timing]) if timing else float("nan")
+    print(
+        f"winjax: stopped ({result.stop_reason}) after {result.updates} updates, {result.env_steps:,} env "
+        f"steps per seed; {rate:,.0f} env steps/s (learning included); compile {result.compile_s:.1f}s"
+    )
+    if evals:
+        first = [e for e in evals if e["update"] == evals[0]["update"]]
+        last = result.final_eval()
+
+        def fmt(rows):
+            m = lambda k: np.mean([r[k] for r in rows if r[k] is not None] or [np.nan])  # noqa: E731
+            return (
+                f"return {m('episode_return'):.3f}  success {m('success_rate'):.2f}  pickup "
+                f"{m('pickup_rate'):.2f}  collision {m('collision_rate'):.2f}  length {m('episode_length'):.0f}"
+            )
+
+        print(f"  first eval (update {first[0]['update']}): {fmt(first)}")
+        print(f"  last eval  (update {last[0]['update']}): {fmt(last)}")
+        best = max(evals, key=lambda e: (e["pickup_rate"] or 0.0, e["success_rate"] or 0.0))
+        print(f"  best pickup rate {best['pickup_rate']} at update {best['update']} (seed {best['seed']})")
+    if result.out_dir:
+        print(f"  records, checkpoints and {PLOT_PNG} in {result.out_dir}")
+
+
+def cmd_eval(args) -> int:
+    import jax
+    import numpy as np
+
+    from winjax.ppo.checkpoint import load_checkpoint
+    from winjax.ppo.evaluation import evaluate
+
+    ck = load_checkpoint(args.checkpoint, args.step)
+    env = ck.make_env()
+    ppo = ck.ppo(env)
+    steps = args.steps or int(env.config.max_steps)
+    if args.episodes < 1 or steps < 1:
+        raise ValueError("--episodes and --steps must be >= 1")
+    keys = jax.random.split(jax.random.key(args.seed), args.episodes)
+    run = jax.jit(jax.vmap(lambda learner: evaluate(ppo, learner, keys, steps)))
+    ev = jax.device_get(run(ck.learner))
+    rows = []
+    for s in range(ck.seeds):
+        row = {"seed": s, "update": ck.step}
+        row.update({k: float(np.asarray(v)[s]) for k, v in vars(ev).items()})
+        rows.append(row)
+        print(
+            f"seed {s}: update {ck.step}  return {row['episode_return']:.3f}  success {row['success_rate']:.2f}  "
+            f"pickup {row['pickup_rate']:.2f}  collision {row['collision_rate']:.2f}  "
+            f"length {row['episode_length']:.0f}  ({args.episodes} episodes x {steps} steps)"
+        )
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(
+                {"checkpoint": ck.path, "episodes": args.episodes, "steps": steps, "rows": rows}, f, indent=1
+            )
+    return 0
