@@ -28,6 +28,8 @@ from winjax.scene.config import IIWA_JOINT_LIMITS, IIWA_VELOCITY_LIMITS
 
 JERK_SCALE = 50.0  # m/s³: the rms jerk at which smoothness is 1/2
 IDLE_ACTION = 0.01  # |action| below this on every joint counts as idle
+# MuJoCo's joint ranges are soft: a loaded joint held at its limit sinks about a milliradian past it.
+LIMIT_TOL = 2e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +104,7 @@ def validate(
     replays = replay(env, demos) if replayable else [None] * demos.num_episodes
     dt = float(demos.metadata["control_dt"])
     vmax = np.array(IIWA_VELOCITY_LIMITS) * 1.05
-    qmax = np.array(IIWA_JOINT_LIMITS)
+    qmax = np.array(IIWA_JOINT_LIMITS) + LIMIT_TOL
     arm_dof = np.array(env.scene.ids.arm_dof)
     reports = []
     for e, rep in enumerate(replays):
