@@ -135,13 +135,13 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     r.add_argument("--out", default="demos/recorded.npz", help="the .npz to write")
-    r.add_argument("--episodes", type=int, default=1)
+    r.add_argument("--episodes", type=int, default=1, help="how many successful recordings to make")
     r.add_argument("--seed", type=int, default=0, help="start state of the first episode (env.reset key)")
     r.add_argument(
         "--marker", default=None, help="headless: a marker trajectory (.npy/.csv (T, 7) or a demo .npz)"
     )
     r.add_argument("--expert", type=int, default=None, help="headless: the scripted expert with this seed")
-    r.add_argument("--max-steps", type=int, default=20000)
+    r.add_argument("--max-steps", type=int, default=20000, help="episode step limit (demos last 5800-7900)")
     r.add_argument("--bind-radius", type=float, default=0.05, help="marker-to-tool distance that binds [m]")
     r.set_defaults(fn=cmd_record)
 
