@@ -89,6 +89,7 @@ TINY = [
     "env.nthread=1",
     "run.eval_every=1",
     "run.eval_episodes=2",
+    "ppo.demo_slot=0",
 ]
 
 
@@ -106,7 +107,7 @@ def test_train_resume_and_eval_end_to_end(tmp_path, capsys):
     assert [e["update"] for e in evals] == [1, 2]
     assert all(0.0 <= e["pickup_rate"] <= 1.0 for e in evals)
     report = str(tmp_path / "eval.json")
-    assert cli.main(["eval", "--checkpoint", out, "--episodes", "2", "--steps", "3", "--json", report]) == 0
+    assert cli.main(["eval", "--checkpoint", out, "--episodes", "2", "--steps", "6", "--json", report]) == 0
     assert "seed 0: update 2" in capsys.readouterr().out
     with open(report) as f:
         assert json.load(f)["rows"][0]["update"] == 2

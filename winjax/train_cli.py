@@ -72,7 +72,11 @@ def resolve_preset(args):
     """The preset with ``--set`` overrides and the dedicated flags applied."""
     from winjax.ppo.presets import apply_overrides, preset
 
-    p = apply_overrides(preset(args.preset), args.overrides)
+    overrides = list(args.overrides)
+    if not args.demos:
+        # M1 has no use for a demo slot; dropping it lets small --set ppo.num_envs values validate.
+        overrides.insert(0, "ppo.demo_slot=0")
+    p = apply_overrides(preset(args.preset), overrides)
     run = p.run
     if args.seeds is not None:
         run = dataclasses.replace(run, seeds=args.seeds)
@@ -247,8 +251,9 @@ def cmd_eval(args) -> int:
     if args.episodes < 1 or steps < 1:
         raise ValueError("--episodes and --steps must be >= 1")
     keys = jax.random.split(jax.random.key(args.seed), args.episodes)
-    run = jax.jit(jax.vmap(lambda learner: evaluate(ppo, learner, keys, steps)))
-    ev = jax.device_get(run(ck.learner))
+    # The driver's eval program, keys as an argument: the same computation hits the compilation cache.
+    run = jax.jit(jax.vmap(lambda learner, k: evaluate(ppo, learner, k, steps), (0, None)))
+    ev = jax.device_get(run(ck.learner, keys))
     rows = []
     for s in range(ck.seeds):
         row = {"seed": s, "update": ck.step}

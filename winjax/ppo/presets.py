@@ -84,7 +84,7 @@ def _quick() -> Preset:
         unroll_length=32,
         num_minibatches=4,
         num_epochs=4,
-        num_updates=150,
+        num_updates=250,
         policy_hidden=(64, 64),
         value_hidden=(64, 64),
         demo_slot=256,
@@ -92,7 +92,8 @@ def _quick() -> Preset:
     hp = HParams.create(
         policy_lr=1e-3, value_lr=1e-3, gamma=0.98, gae_lambda=0.95, init_log_std=-0.5, demo_updates=20
     )
-    run = RunConfig(eval_every=10, eval_episodes=16, budget_minutes=8.0)
+    # The time budget keeps the whole command (with about a minute of start-up and compiles) under 10.
+    run = RunConfig(eval_every=10, eval_episodes=16, budget_minutes=7.5)
     return Preset("quick", "a 2-core CPU in under 10 minutes: the pickup rate rises", env, ppo, hp, run)
 
 
@@ -189,64 +190,85 @@ def _unknown(name: str, choices: Sequence[str], where: str) -> ValueError:
     return ValueError(f"unknown setting {where}{hint}")
 
 
-def _replace_dataclass(obj, path: list[str], text: str, where: str):
+def _build_dataclass(obj, settings: dict, prefix: str):
+    """``obj`` with ``settings`` ({field: text or nested dict}) replaced all at once.
+
+    All of a config's fields are replaced in one ``dataclasses.replace``, so its checks see the final
+    combination whatever the order of the overrides (``ppo.num_envs=4 ppo.demo_slot=0``).
+    """
     hints = typing.get_type_hints(type(obj))
     names = [f.name for f in dataclasses.fields(obj)]
-    name = path[0]
-    if name not in names:
-        raise _unknown(name, names, where)
-    current = getattr(obj, name)
-    if len(path) > 1:
-        if not dataclasses.is_dataclass(current):
-            raise _unknown(".".join(path), names, where)
-        return dataclasses.replace(obj, **{name: _replace_dataclass(current, path[1:], text, where)})
-    if dataclasses.is_dataclass(current):
-        raise ValueError(f"{where} is a group of settings: set one of its fields, e.g. {where}.<field>")
-    return dataclasses.replace(obj, **{name: _parse(text, hints[name], where)})
+    changes = {}
+    for name, value in settings.items():
+        where = f"{prefix}.{name}"
+        if name not in names:
+            raise _unknown(name, names, where)
+        current = getattr(obj, name)
+        if isinstance(value, dict):
+            if not dataclasses.is_dataclass(current):
+                raise _unknown(f"{name}.{next(iter(value))}", names, f"{where}.{next(iter(value))}")
+            changes[name] = _build_dataclass(current, value, where)
+        elif dataclasses.is_dataclass(current):
+            raise ValueError(f"{where} is a group of settings: set one of its fields, e.g. {where}.<field>")
+        else:
+            changes[name] = _parse(value, hints[name], where)
+    return dataclasses.replace(obj, **changes)
 
 
-def _replace_hparams(hp: HParams, path: list[str], text: str, where: str) -> HParams:
+def _build_hparams(hp: HParams, settings: dict) -> HParams:
     names = [f.name for f in dataclasses.fields(hp)]
-    if len(path) != 1 or path[0] not in names:
-        raise _unknown(".".join(path), names, where)
-    dtype = getattr(hp, path[0]).dtype
-    value = _parse(text, int if jnp.issubdtype(dtype, jnp.integer) else float, where)
-    if isinstance(value, float) and math.isnan(value):
-        raise ValueError(f"{where}: NaN is not a hyperparameter")
-    return hp.replace(**{path[0]: jnp.asarray(value, dtype)})
+    changes = {}
+    for name, text in settings.items():
+        where = f"hp.{name}"
+        if name not in names or isinstance(text, dict):
+            raise _unknown(name, names, where)
+        dtype = getattr(hp, name).dtype
+        value = _parse(text, int if jnp.issubdtype(dtype, jnp.integer) else float, where)
+        if isinstance(value, float) and math.isnan(value):
+            raise ValueError(f"{where}: NaN is not a hyperparameter")
+        changes[name] = jnp.asarray(value, dtype)
+    return hp.replace(**changes)
 
 
 SECTIONS = ("env", "ppo", "hp", "run")
 
 
 def apply_overrides(p: Preset, overrides: Sequence[str]) -> Preset:
-    """Applies ``section.field[.field]=value`` overrides (sections: env, ppo, hp, run).
+    """Applies ``section.field[.field]=value`` overrides (sections: env, ppo, hp, run); later ones win.
 
     Raises:
         ValueError: a malformed override, an unknown setting, a value of the wrong type, or a value the
             config's own checks reject; the message names the setting.
     """
+    tree: dict[str, dict] = {}
     for item in overrides:
         if "=" not in item:
             raise ValueError(f"override {item!r} is not of the form section.field=value")
         key, text = item.split("=", 1)
         path = key.strip().split(".")
-        section = path[0]
-        if section not in SECTIONS or len(path) < 2:
+        if path[0] not in SECTIONS or len(path) < 2 or not all(path):
             raise ValueError(
                 f"override {item!r}: the setting must start with one of {', '.join(s + '.' for s in SECTIONS)}"
             )
-        where = key.strip()
-        text = text.strip()
-        try:
+        node = tree
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ValueError(f"override {item!r}: {part} is set both as a value and as a group")
+            node = child
+        if isinstance(node.get(path[-1]), dict):
+            raise ValueError(f"{key.strip()} is a group of settings: set one of its fields")
+        node[path[-1]] = text.strip()
+    changes = {}
+    try:
+        for section, settings in tree.items():
             if section == "hp":
-                p = dataclasses.replace(p, hp=_replace_hparams(p.hp, path[1:], text, where))
+                changes["hp"] = _build_hparams(p.hp, settings)
             else:
-                value = _replace_dataclass(getattr(p, section), path[1:], text, where)
-                p = dataclasses.replace(p, **{section: value})
-        except TypeError as e:  # a config's checks comparing a value of the wrong kind
-            raise ValueError(f"{where}={text}: {e}") from None
-    return p
+                changes[section] = _build_dataclass(getattr(p, section), settings, section)
+    except TypeError as e:  # a config's checks comparing a value of the wrong kind
+        raise ValueError(f"--set: {e}") from None
+    return dataclasses.replace(p, **changes)
 
 
 def describe(p: Preset) -> str:
