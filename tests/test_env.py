@@ -140,3 +140,24 @@ def test_one_compile_serves_all_steps(c_env):
     for t in range(5):
         state = stepper(state, jnp.full((2, 7), 0.1 * t, jnp.float32))
     assert stepper._cache_size() == 1
+
+
+def test_random_starts_are_clear_of_the_arm_and_frame():
+    """No start state touches: the window stays off the arm, the base and the wall's sill."""
+    import mujoco
+
+    env = make_env(EnvConfig(backend="c"))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(7), 64))
+    m = env.scene.mj_model
+    d = mujoco.MjData(m)
+    ids = env.scene.ids
+    others = [g for g in range(m.ngeom) if (m.geom_contype[g] or m.geom_conaffinity[g]) and g != ids.window_geom
+              and mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) != "ground"]
+    fromto = np.zeros(6)
+    for i in range(64):
+        d.qpos[:] = np.asarray(states.physics.qpos[i])
+        d.mocap_pos[:] = np.asarray(states.physics.mocap_pos[i])
+        d.mocap_quat[:] = np.asarray(states.physics.mocap_quat[i])
+        mujoco.mj_forward(m, d)
+        gap = min(mujoco.mj_geomDistance(m, d, ids.window_geom, g, 0.5, fromto) for g in others)
+        assert gap > 0.005, f"start {i}: the window is {gap:.3f} m from another geom"

@@ -40,8 +40,8 @@ class EnvConfig:
     shaping_window_to_target: float = 0.0
 
     # Start-state randomisation (uniform in +-range).
-    window_xy_range: float = 0.05
-    window_yaw_range: float = 0.15
+    window_xy_range: float = 0.025
+    window_yaw_range: float = 0.05
     target_xyz_range: float = 0.02
     target_yaw_range: float = 0.05
     joint_noise: float = 0.02

@@ -49,14 +49,14 @@ class SceneConfig:
     # Window panel (a box, local z = its thickness).
     window_size: Vec3 = (0.6, 0.5, 0.04)
     window_mass: float = 8.0
-    window_pos: Vec3 = (-0.50, 0.0, 0.02)  # centre, on the ground, under the start pose's tool
+    window_pos: Vec3 = (-0.52, 0.0, 0.02)  # centre, on the ground, under the start pose's tool
     window_yaw: float = 0.0
 
     # Target opening: the installed window's centre and orientation (wxyz). The default stands the
     # window up in a wall facing the robot: local x up, local z (normal) along world +x. It is the
-    # pose the welded window takes at q = (0, -0.43, 0, 1.76, 0, 0.60, 0), about 60 control steps
-    # from the start pose at the joints' speed limits.
-    target_pos: Vec3 = (-0.746, 0.0, 0.506)
+    # pose the welded window takes at q = (0, -0.69, 0, 1.33, 0, 0.44, 0). The window lies clear
+    # of the wall's sill and of the arm's base.
+    target_pos: Vec3 = (-0.88, 0.0, 0.52)
     target_quat: tuple[float, float, float, float] = (0.0, 0.70710678, 0.0, 0.70710678)
     frame_clearance: float = 0.05  # gap between window and frame on each side
     frame_width: float = 0.08
