@@ -151,8 +151,13 @@ def test_random_starts_are_clear_of_the_arm_and_frame():
     m = env.scene.mj_model
     d = mujoco.MjData(m)
     ids = env.scene.ids
-    others = [g for g in range(m.ngeom) if (m.geom_contype[g] or m.geom_conaffinity[g]) and g != ids.window_geom
-              and mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) != "ground"]
+    others = [
+        g
+        for g in range(m.ngeom)
+        if (m.geom_contype[g] or m.geom_conaffinity[g])
+        and g != ids.window_geom
+        and mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) != "ground"
+    ]
     fromto = np.zeros(6)
     for i in range(64):
         d.qpos[:] = np.asarray(states.physics.qpos[i])
@@ -161,3 +166,24 @@ def test_random_starts_are_clear_of_the_arm_and_frame():
         mujoco.mj_forward(m, d)
         gap = min(mujoco.mj_geomDistance(m, d, ids.window_geom, g, 0.5, fromto) for g in others)
         assert gap > 0.005, f"start {i}: the window is {gap:.3f} m from another geom"
+
+
+def test_potential_shaping_telescopes_and_is_off_by_default(c_env, c_rollout):
+    """Shaping adds phi(s') - phi(s): summed over an episode it is phi(end) - phi(first step)."""
+    shaped = make_env(EnvConfig.shaped(backend="c", **FIXED))
+
+    def run(env):
+        def body(s, a):
+            s = step(env, s, a)
+            return s, (s.reward, s.task.potential)
+
+        return jax.jit(lambda st, a: jax.lax.scan(body, st, a)[1])
+
+    actions = jnp.asarray(scripted_actions(c_env)[:120])
+    r_sparse, _ = run(c_env)(c_env.reset(jax.random.key(0)), actions)
+    r_shaped, phi = run(shaped)(shaped.reset(jax.random.key(0)), actions)
+    r_sparse, r_shaped, phi = map(np.asarray, (r_sparse, r_shaped, phi))
+    assert set(r_sparse.tolist()) <= {float(STEP), 1.0}
+    extra = r_shaped - r_sparse
+    assert extra[0] == 0.0 and abs(extra.sum() - (phi[-1] - phi[0])) < 1e-4
+    assert extra[1:40].sum() > 0.1  # approaching the window is rewarded

@@ -19,6 +19,8 @@ class TaskState:
     installed: jax.Array  # bool: the window reached the target this episode
     collided: jax.Array  # bool: the arm touched the window this episode
     picked_reward_given: jax.Array  # bool: the +1 pickup reward was paid this episode
+    potential: jax.Array  # f32: shaping potential of this state (valid after the first step)
+    has_potential: jax.Array  # bool: ``potential`` was computed (a reset has none yet)
 
 
 @struct.dataclass

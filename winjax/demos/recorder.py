@@ -87,7 +87,11 @@ def state_from_arrays(env, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -
         truncated=false,
         terminal_obs=obs,
         step=jnp.zeros((), jnp.int32),
-        task=TaskState(grasped=grasped, installed=false, collided=false, picked_reward_given=grasped),
+        task=TaskState(
+            grasped=grasped, installed=false, collided=false, picked_reward_given=grasped,
+            potential=jnp.zeros((), jnp.float32),
+            has_potential=false,
+        ),
         key=jax.random.key(0),
         nonfinite=jnp.zeros((), jnp.int32),
     )

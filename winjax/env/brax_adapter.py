@@ -46,14 +46,25 @@ class BraxWindowEnv(BraxEnv):
 
     def reset(self, rng: jax.Array) -> BraxState:
         s = core.reset(self._env, rng)
-        return BraxState(pipeline_state=s, obs=s.obs, reward=s.reward, done=jnp.zeros((), jnp.float32),
-                         metrics=self._metrics(s))
+        return BraxState(
+            pipeline_state=s,
+            obs=s.obs,
+            reward=s.reward,
+            done=jnp.zeros((), jnp.float32),
+            metrics=self._metrics(s),
+        )
 
     def step(self, state: BraxState, action: jax.Array) -> BraxState:
         s = core.step(self._env, state.pipeline_state, action)
         # The time limit is brax's (EpisodeWrapper); here only the task ends an episode.
         done = (s.done & ~s.truncated).astype(jnp.float32)
-        return state.replace(pipeline_state=s, obs=s.obs, reward=s.reward, done=done, metrics={**state.metrics, **self._metrics(s)})
+        return state.replace(
+            pipeline_state=s,
+            obs=s.obs,
+            reward=s.reward,
+            done=done,
+            metrics={**state.metrics, **self._metrics(s)},
+        )
 
 
 def install_brax_jax_shim() -> None:

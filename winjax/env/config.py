@@ -35,9 +35,12 @@ class EnvConfig:
     install_reward: float = 2.0
     collision_reward: float = -1.0
     step_penalty: float = -1.0 / 3000.0
-    # Optional dense shaping (per step, off by default): -w * distance.
-    shaping_ee_to_window: float = 0.0
-    shaping_window_to_target: float = 0.0
+    # Optional potential-based shaping (off by default and in the paper preset): each step adds
+    # phi(s') - phi(s) with phi = -w_ee * |tool - grasp point| (before pickup) - w_target *
+    # |window - target|, so it rewards progress without changing which policies are optimal
+    # (Ng et al. 1999, with gamma = 1).
+    shaping_ee_to_window: float = 0.0  # w_ee [reward per metre]
+    shaping_window_to_target: float = 0.0  # w_target [reward per metre]
 
     # Start-state randomisation (uniform in +-range).
     window_xy_range: float = 0.025
@@ -80,6 +83,13 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.mjx_impl must be 'jax' or 'warp', got {self.mjx_impl!r}")
         if self.observation not in ("paper", "rich"):
             raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
+
+    @classmethod
+    def shaped(cls, **overrides) -> "EnvConfig":
+        """The default task with potential-based shaping: learnable by PPO alone on a laptop."""
+        base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=1.0)
+        base.update(overrides)
+        return cls(**base)
 
     @classmethod
     def paper(cls, **overrides) -> EnvConfig:

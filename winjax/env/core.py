@@ -108,7 +108,14 @@ def _f32(x) -> jax.Array:
 
 def _task0() -> TaskState:
     false = jnp.zeros((), bool)
-    return TaskState(grasped=false, installed=false, collided=false, picked_reward_given=false)
+    return TaskState(
+        grasped=false,
+        installed=false,
+        collided=false,
+        picked_reward_given=false,
+        potential=jnp.zeros((), jnp.float32),
+        has_potential=false,
+    )
 
 
 def observe(env: Env, phys) -> jax.Array:
@@ -218,8 +225,12 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
         event = picked | installed | collided
         reward = cfg.pickup_reward * picked + cfg.install_reward * installed + cfg.collision_reward * collided
         reward = jnp.where(event, reward, cfg.step_penalty)
-        reward = reward - cfg.shaping_ee_to_window * jnp.where(grasped, 0.0, grasp_dist)
-        reward = reward - cfg.shaping_window_to_target * jnp.where(grasped, pos_err, 0.0)
+        held = grasped | picked
+        potential = -(
+            cfg.shaping_ee_to_window * jnp.where(held, 0.0, grasp_dist)
+            + cfg.shaping_window_to_target * pos_err
+        )
+        reward = reward + jnp.where(state.task.has_potential, potential - state.task.potential, 0.0)
         terminated = installed | collided
         steps = state.step + 1
         truncated = (steps >= cfg.max_steps) & ~terminated
@@ -243,6 +254,8 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
         installed=state.task.installed | installed,
         collided=state.task.collided | collided,
         picked_reward_given=state.task.picked_reward_given | picked,
+        potential=jnp.where(finite, potential, 0.0).astype(jnp.float32),
+        has_potential=finite,
     )
     return EnvState(
         physics=new,
