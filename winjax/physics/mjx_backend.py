@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +26,16 @@ class MjxPhysics:
     def create(cls, mj_model: mujoco.MjModel, substeps: int, impl: str = "jax") -> MjxPhysics:
         if impl not in ("jax", "warp"):
             raise ValueError(f"MJX impl must be 'jax' or 'warp', got {impl!r}")
+        if jax.default_backend() == "cpu" and "xla_cpu_use_fusion_emitters=false" not in os.environ.get(
+            "XLA_FLAGS", ""
+        ):
+            warnings.warn(
+                "MJX on a CPU without XLA_FLAGS=--xla_cpu_use_fusion_emitters=false runs ~100x slower "
+                "(jax #33761); set it before JAX starts (winjax.runtime.prepare_jax_runtime), or use "
+                "the C MuJoCo backend (backend='c'), which is faster still on a CPU.",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         # The scene disables C MuJoCo's silent reset on NaN so winjax's guard sees it; MJX never
         # resets and the Warp implementation refuses the flag, so MJX gets a copy without it.
         mj_model = copy.deepcopy(mj_model)
