@@ -70,15 +70,9 @@ class Preset:
 
 
 def _quick() -> Preset:
-    # Sized for a 2-core laptop: C MuJoCo, 64 envs, short episodes, and dense reach shaping so that
-    # picking the window up (which ends no episode) is found within minutes; installation is not.
-    env = EnvConfig(
-        backend="c",
-        observation="rich",
-        max_steps=200,
-        shaping_ee_to_window=0.02,
-        shaping_window_to_target=0.02,
-    )
+    # Sized for a 2-core laptop: C MuJoCo, 64 envs, short episodes, and the env's potential-based
+    # shaping, so that picking the window up (which ends no episode) is found within minutes.
+    env = EnvConfig.shaped(backend="c", observation="rich", max_steps=200)
     ppo = PPOConfig(
         num_envs=64,
         unroll_length=32,
@@ -107,7 +101,7 @@ def _paper() -> Preset:
 
 
 def _gpu() -> Preset:
-    env = EnvConfig(backend="mjx", max_steps=1000, shaping_ee_to_window=0.02, shaping_window_to_target=0.02)
+    env = EnvConfig.shaped(backend="mjx", max_steps=1000)
     ppo = PPOConfig(
         num_envs=4096,
         unroll_length=20,
