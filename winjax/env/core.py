@@ -7,6 +7,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from winjax.env import geometry
 from winjax.env.config import EnvConfig
@@ -159,10 +160,22 @@ def arm_window_distance(env: Env, phys) -> jax.Array:
     )
 
 
-def reset(env: Env, key: jax.Array) -> EnvState:
-    """A fresh random start: window and target poses and joint angles jittered around the defaults."""
+@struct.dataclass
+class StartState:
+    """The physics state arrays of a fresh start (what a reset writes)."""
+
+    qpos: jax.Array  # [nq]
+    qvel: jax.Array  # [nv]
+    ctrl: jax.Array  # [nu]
+    eq_active: jax.Array  # bool[neq]
+    mocap_pos: jax.Array  # [nmocap, 3]
+    mocap_quat: jax.Array  # [nmocap, 4]
+
+
+def draw_start(env: Env, key: jax.Array) -> StartState:
+    """A random start: window and target poses and joint angles jittered around the defaults."""
     cfg, c, ids = env.config, env.consts, env.scene.ids
-    k_joint, k_wxy, k_wyaw, k_txyz, k_tyaw, k_next = jax.random.split(key, 6)
+    k_joint, k_wxy, k_wyaw, k_txyz, k_tyaw = jax.random.split(key, 5)
     u = lambda k, shape, r: jax.random.uniform(k, shape, jnp.float32, -r, r)  # noqa: E731
     q = jnp.clip(_f32(c.start_qpos) + u(k_joint, (7,), cfg.joint_noise), -c.joint_limits, c.joint_limits)
     wpos = _f32(c.window_pos).at[:2].add(u(k_wxy, (2,), cfg.window_xy_range))
@@ -176,8 +189,22 @@ def reset(env: Env, key: jax.Array) -> EnvState:
     qpos = qpos.at[ids.window_qpos + 3 : ids.window_qpos + 7].set(wquat)
     mocap_pos = _f32(m.key_mpos[0].reshape(m.nmocap, 3)).at[ids.target_mocap].set(tpos)
     mocap_quat = _f32(m.key_mquat[0].reshape(m.nmocap, 4)).at[ids.target_mocap].set(tquat)
+    return StartState(
+        qpos=qpos,
+        qvel=jnp.zeros((m.nv,), jnp.float32),
+        ctrl=q,
+        eq_active=jnp.zeros((m.neq,), bool),
+        mocap_pos=mocap_pos,
+        mocap_quat=mocap_quat,
+    )
+
+
+def reset(env: Env, key: jax.Array) -> EnvState:
+    """A fresh random start (see ``draw_start``) with its observation."""
+    key_start, key_next = jax.random.split(key)
+    start = draw_start(env, key_start)
     phys = env.physics.init(
-        qpos, jnp.zeros((m.nv,), jnp.float32), q, jnp.zeros((m.neq,), bool), mocap_pos, mocap_quat
+        start.qpos, start.qvel, start.ctrl, start.eq_active, start.mocap_pos, start.mocap_quat
     )
     obs = observe(env, phys)
     false = jnp.zeros((), bool)
@@ -190,7 +217,7 @@ def reset(env: Env, key: jax.Array) -> EnvState:
         terminal_obs=obs,
         step=jnp.zeros((), jnp.int32),
         task=_task0(),
-        key=k_next,
+        key=key_next,
         nonfinite=jnp.zeros((), jnp.int32),
     )
 
@@ -275,17 +302,25 @@ def step_autoreset(env: Env, state: EnvState, action: jax.Array) -> EnvState:
     """``step``, then a finished episode restarts from a fresh random start (a new key each time).
 
     The returned state describes the new episode, with ``done``, ``truncated``, ``reward`` and
-    ``terminal_obs`` of the step that ended the old one.
+    ``terminal_obs`` of the step that ended the old one. Only the state arrays a reset writes are
+    selected (``StartState``, plus the time and the solver's warm start): the derived fields are
+    recomputed by the next physics step, and not copying them keeps auto-reset cheap on big batches.
     """
     nxt = step(env, state, action)
-    key_reset, key_next = jax.random.split(nxt.key)
-    fresh = reset(env, key_reset)
-    # Every physics field is replaced (a non-finite env's NaNs included), never blended.
+    key_start, key_next = jax.random.split(nxt.key)
+    start = draw_start(env, key_start)
     pick = lambda a, b: jnp.where(nxt.done, a, b)  # noqa: E731
+    fields = {f: pick(getattr(start, f), getattr(nxt.physics, f)) for f in StartState.__dataclass_fields__}
+    fields["time"] = pick(jnp.zeros_like(nxt.physics.time), nxt.physics.time)
+    if hasattr(nxt.physics, "qacc_warmstart"):
+        fields["qacc_warmstart"] = pick(
+            jnp.zeros_like(nxt.physics.qacc_warmstart), nxt.physics.qacc_warmstart
+        )
+    physics = nxt.physics.replace(**fields)
     return nxt.replace(
-        physics=jax.tree.map(pick, fresh.physics, nxt.physics),
-        obs=pick(fresh.obs, nxt.obs),
-        step=pick(fresh.step, nxt.step),
-        task=jax.tree.map(pick, fresh.task, nxt.task),
+        physics=physics,
+        obs=pick(observe(env, physics), nxt.obs),
+        step=pick(jnp.zeros_like(nxt.step), nxt.step),
+        task=jax.tree.map(pick, _task0(), nxt.task),
         key=key_next,
     )
