@@ -43,7 +43,9 @@ class Renderer:
         self.close()
 
 
-def render(env, state, camera: str = "overview", index: int | None = None, height: int = 480, width: int = 640):
+def render(
+    env, state, camera: str = "overview", index: int | None = None, height: int = 480, width: int = 640
+):
     """One frame of ``state``; see ``Renderer`` for many."""
     with Renderer(env, height, width) as r:
         return r.frame(state, camera, index)
@@ -52,4 +54,6 @@ def render(env, state, camera: str = "overview", index: int | None = None, heigh
 def save_video(path: str, frames, fps: int = 30) -> None:
     import imageio.v2 as imageio
 
-    imageio.mimsave(path, list(frames), fps=fps) if path.endswith(".gif") else imageio.mimwrite(path, list(frames), fps=fps)
+    imageio.mimsave(path, list(frames), fps=fps) if path.endswith(".gif") else imageio.mimwrite(
+        path, list(frames), fps=fps
+    )

@@ -88,7 +88,10 @@ def state_from_arrays(env, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -
         terminal_obs=obs,
         step=jnp.zeros((), jnp.int32),
         task=TaskState(
-            grasped=grasped, installed=false, collided=false, picked_reward_given=grasped,
+            grasped=grasped,
+            installed=false,
+            collided=false,
+            picked_reward_given=grasped,
             potential=jnp.zeros((), jnp.float32),
             has_potential=false,
         ),

@@ -85,7 +85,7 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
 
     @classmethod
-    def shaped(cls, **overrides) -> "EnvConfig":
+    def shaped(cls, **overrides) -> EnvConfig:
         """The default task with potential-based shaping: learnable by PPO alone on a laptop."""
         base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=1.0)
         base.update(overrides)
