@@ -66,3 +66,27 @@ def test_bundled_demos_install_when_replayed_in_mjx(bundled):
     mjx_env = make_env(bundled_env_config(backend="mjx"))
     for r in replay(mjx_env, bundled):
         assert r.installed[-1] and r.grasped[-1] and not r.collided.any()
+
+
+def test_rich_observations_of_demo_states_match_the_envs_own(bundled):
+    """``to_demo_set(env=rich_env)`` gives the env's rich observation of each kept state."""
+    import dataclasses
+
+    from winjax.demos.preprocess import observations_for, select_states
+    from winjax.demos.replay import replay
+
+    rich = make_env(dataclasses.replace(bundled_env_config(), observation="rich"))
+    demos = bundled.select([0])
+    (rep,) = replay(rich, demos)
+    ep = demos.episode(0)
+    kept = select_states(len(ep["actions"]) + 1, ep["key_states"], 64, "paper", np.random.default_rng(0))
+    kept = kept[kept >= 1]
+    mine = observations_for(rich, demos, 0, kept)
+    envs = rep.obs[kept - 1]  # replay row t-1 is the state s_t
+    assert mine.shape == (len(kept), rich.observation_size) == envs.shape
+    np.testing.assert_array_equal(mine[:, :28], envs[:, :28])  # 21 numbers + joint velocities
+    np.testing.assert_array_equal(mine[:, -1], envs[:, -1])  # grasp flag
+    # Tool position and relative vectors: the env's sensors lag one substep behind its qpos.
+    assert np.abs(mine[:, 28:38] - envs[:, 28:38]).max() < 0.02
+    demo_set, _ = to_demo_set(demos, rich.consts.max_delta, 64, env=rich)
+    assert demo_set.obs.shape == (1, 64, rich.observation_size)

@@ -132,6 +132,7 @@ def _preprocess(demos, env, config, hp):
         n_rows=config.demo_slot,
         gamma=float(hp.gamma),
         step_penalty=env.config.step_penalty,
+        env=env,
     )
     return demo_set
 
@@ -166,10 +167,6 @@ def cmd_train(args) -> int:
     env = make_env(p.env)
     demos = None
     if args.demos:
-        if p.env.observation != "paper":
-            raise ValueError(
-                "demonstrations hold the paper's 21-number observation: add --set env.observation=paper"
-            )
         if p.ppo.demo_slot == 0:
             raise ValueError("--demos needs a demo slot: add --set ppo.demo_slot=ROWS")
         demos = load_demo_set(args.demos, env, p.ppo, p.hp)

@@ -125,6 +125,52 @@ def episode_rows(
     return obs, actions, arrival[kept], nxt, n_clipped
 
 
+def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
+    """f32[K, env.observation_size]: the env's own observation of episode ``e``'s kept states.
+
+    For ``observation="paper"`` these are the stored 21 numbers. For ``"rich"`` the stored qpos,
+    qvel and grasp state are put into C MuJoCo, its kinematics and sensors are computed
+    (``mj_forward``), and the env's ``observe`` reads them, so demos and rollouts share one definition.
+    The env's own sensors lag one physics substep behind its qpos (they are computed inside the last
+    substep), so its tool position differs from this one by that substep's motion.
+    """
+    import mujoco
+
+    states = demos.states(e)
+    kept = np.asarray(kept, np.int64)
+    if env.config.observation == "paper":
+        return states[kept]
+    from winjax.env.core import observe
+    from winjax.physics import CState
+
+    ep = demos.episode(e)
+    m, ids = env.scene.mj_model, env.scene.ids
+    qvel = np.concatenate([ep["qvel"], ep["final_qvel"][None]])
+    pickup = int(ep["key_states"][1])
+    d = mujoco.MjData(m)
+    rows = []
+    for t in kept:
+        d.qpos[:14] = states[t, :14]
+        d.qvel[:] = qvel[t]
+        d.mocap_pos[ids.target_mocap] = states[t, 14:17]
+        d.mocap_quat[ids.target_mocap] = states[t, 17:21]
+        mujoco.mj_forward(m, d)
+        eq = np.zeros(m.neq, bool)
+        eq[list(ids.weld_eqs)] = t >= pickup  # which weld does not change the observation
+        phys = CState(
+            time=np.float32(0),
+            qpos=d.qpos.astype(np.float32),
+            qvel=d.qvel.astype(np.float32),
+            ctrl=np.zeros(m.nu, np.float32),
+            eq_active=eq,
+            mocap_pos=d.mocap_pos.astype(np.float32),
+            mocap_quat=d.mocap_quat.astype(np.float32),
+            sensordata=d.sensordata.astype(np.float32),
+        )
+        rows.append(np.asarray(observe(env, phys)))
+    return np.stack(rows).astype(np.float32)
+
+
 def to_demo_set(
     demos: Demos,
     max_delta,
@@ -136,6 +182,7 @@ def to_demo_set(
     action_source: str = "env",
     action_clip: float = 0.999,
     episodes=None,
+    env=None,
 ):
     """The learner's `winjax.ppo.demo.DemoSet` [D, n_rows] (padded, masked) and a `PreprocessInfo`.
 
@@ -150,15 +197,18 @@ def to_demo_set(
         action_source: "env" or "joint_deltas" (see the module doc).
         action_clip: actions are clipped into [-action_clip, action_clip].
         episodes: which episodes (default all).
+        env: when given, observations are the env's own (``observations_for``): needed for
+            ``EnvConfig(observation="rich")``; default: the stored 21 numbers.
     """
     from winjax.ppo.demo import demo_set_from_episodes
 
     episodes = list(range(demos.num_episodes)) if episodes is None else list(episodes)
     d = len(episodes)
-    obs = np.zeros((d, n_rows, 21), np.float32)
+    obs_size = 21 if env is None else env.observation_size
+    obs = np.zeros((d, n_rows, obs_size), np.float32)
     act = np.zeros((d, n_rows, 7), np.float32)
     rew = np.zeros((d, n_rows), np.float32)
-    nxt = np.zeros((d, n_rows, 21), np.float32)
+    nxt = np.zeros((d, n_rows, obs_size), np.float32)
     mask = np.zeros((d, n_rows), bool)
     kept_all, clipped = [], []
     for i, e in enumerate(episodes):
@@ -167,6 +217,9 @@ def to_demo_set(
             len(ep["actions"]) + 1, ep["key_states"], n_rows, method, np.random.default_rng(seed + i)
         )
         o, a, r, s2, c = episode_rows(demos, e, kept, max_delta, step_penalty, action_source, action_clip)
+        if env is not None:
+            o = observations_for(env, demos, e, kept)
+            s2 = np.concatenate([o[1:], o[-1:]])
         k = len(kept)
         obs[i, :k], act[i, :k], rew[i, :k], nxt[i, :k], mask[i, :k] = o, a, r, s2, True
         kept_all.append(kept)
