@@ -145,6 +145,7 @@ def main(argv=None):
     p.add_argument("--batch", type=int, nargs="+", default=[1, 16, 64, 256])
     p.add_argument("--steps", type=int, default=100, help="control steps per timed call")
     p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--contacts-per-env", type=int, default=24, help="MJX Warp contact buffer per env")
     p.add_argument("--no-bare", action="store_true", help="skip the bare mjx.step / rollout comparison")
     p.add_argument("--xla-default", action="store_true", help="keep XLA's default CPU fusion emitters")
     p.add_argument("--out", default=None, help="JSON results path")
@@ -152,9 +153,11 @@ def main(argv=None):
 
     from winjax.env import EnvConfig, make_env
 
-    env = make_env(EnvConfig(backend=args.backend, mjx_impl=args.impl))
     rows = []
     for batch in args.batch:
+        # Warp sizes its contact buffer for the whole batch; the JAX implementation needs nothing.
+        naconmax = args.contacts_per_env * batch if args.impl == "warp" else None
+        env = make_env(EnvConfig(backend=args.backend, mjx_impl=args.impl, warp_naconmax=naconmax))
         row = {"batch": batch, "winjax": bench_winjax(env, batch, args.steps, args.reps)}
         if not args.no_bare:
             if args.backend == "mjx":

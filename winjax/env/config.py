@@ -21,6 +21,10 @@ class EnvConfig:
     backend: str = "auto"  # "mjx", "c" (C MuJoCo via mujoco.rollout) or "auto" (GPU: mjx, else c)
     mjx_impl: str = "jax"  # "jax" or "warp" (GPU)
     nthread: int = 0  # C backend threads; 0: all CPUs
+    # MJX Warp allocates contacts for all worlds of a batch at once: size it (e.g. 24 x num_envs).
+    # None keeps Warp's default for one world (48), which overflows, dropping contacts, on batches.
+    warp_naconmax: int | None = None
+    warp_njmax: int | None = None  # constraint rows per world (None: Warp's default)
     observation: str = "paper"  # "paper" (21 numbers) or "rich" (adds velocities and relative vectors)
 
     max_steps: int = 3000  # episodes are truncated (bootstrapped) here

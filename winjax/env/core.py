@@ -98,7 +98,12 @@ def make_env(config: EnvConfig | None = None) -> Env:
     config = EnvConfig() if config is None else config
     scene = build_scene(config.scene)
     physics = make_physics(
-        scene.mj_model, config.scene.substeps, config.backend, config.mjx_impl, config.nthread or None
+        scene.mj_model,
+        config.scene.substeps,
+        config.backend,
+        config.mjx_impl,
+        config.nthread or None,
+        warp_sizes=dict(naconmax=config.warp_naconmax, njmax=config.warp_njmax),
     )
     return Env(config=config, scene=scene, physics=physics, consts=_constants(scene, config))
 

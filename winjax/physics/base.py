@@ -26,7 +26,12 @@ class Physics(Protocol):
 
 
 def make_physics(
-    mj_model, substeps: int, backend: str = "auto", impl: str = "jax", nthread: int | None = None
+    mj_model,
+    substeps: int,
+    backend: str = "auto",
+    impl: str = "jax",
+    nthread: int | None = None,
+    warp_sizes: dict | None = None,
 ):
     """Builds a backend for ``mj_model``.
 
@@ -37,13 +42,14 @@ def make_physics(
         default device is a GPU, else C MuJoCo, which is 40-90x faster than MJX on a CPU).
       impl: MJX implementation, ``"jax"`` or ``"warp"`` (GPU only).
       nthread: C backend threads (default: the CPU count).
+      warp_sizes: ``naconmax``/``njmax`` for MJX Warp's ``make_data`` (None entries: Warp's defaults).
     """
     if backend == "auto":
         backend = "mjx" if jax.default_backend() == "gpu" else "c"
     if backend == "mjx":
         from winjax.physics.mjx_backend import MjxPhysics
 
-        return MjxPhysics.create(mj_model, substeps, impl)
+        return MjxPhysics.create(mj_model, substeps, impl, warp_sizes)
     if backend == "c":
         from winjax.physics.cmujoco import CPhysics
 

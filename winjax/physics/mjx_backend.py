@@ -23,7 +23,9 @@ class MjxPhysics:
     impl: str
 
     @classmethod
-    def create(cls, mj_model: mujoco.MjModel, substeps: int, impl: str = "jax") -> MjxPhysics:
+    def create(
+        cls, mj_model: mujoco.MjModel, substeps: int, impl: str = "jax", warp_sizes: dict | None = None
+    ) -> MjxPhysics:
         if impl not in ("jax", "warp"):
             raise ValueError(f"MJX impl must be 'jax' or 'warp', got {impl!r}")
         if jax.default_backend() == "cpu" and "xla_cpu_use_fusion_emitters=false" not in os.environ.get(
@@ -41,7 +43,8 @@ class MjxPhysics:
         mj_model = copy.deepcopy(mj_model)
         mj_model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         model = mjx.put_model(mj_model, impl=impl)
-        data0 = mjx.make_data(mj_model, impl=impl)
+        sizes = {k: v for k, v in (warp_sizes or {}).items() if v is not None} if impl == "warp" else {}
+        data0 = mjx.make_data(mj_model, impl=impl, **sizes)
         return cls(mj_model=mj_model, model=model, data0=data0, substeps=substeps, impl=impl)
 
     def init(self, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -> mjx.Data:
