@@ -20,7 +20,7 @@ import numpy as np
 from winjax.demos.schema import Demos, concat_episodes, make_metadata
 from winjax.demos.teleop import TeleopConfig, TeleopController
 from winjax.env import core
-from winjax.types import EnvState, TaskState
+from winjax.types import EnvState
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,31 +73,15 @@ def load_marker_trajectory(path: str) -> np.ndarray:
 def state_from_arrays(env, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -> EnvState:
     """An `EnvState` at a stored physics state (what ``reset`` builds, from given arrays)."""
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    phys = env.physics.init(
-        f32(qpos), f32(qvel), f32(ctrl), jnp.asarray(eq_active, bool), f32(mocap_pos), f32(mocap_quat)
+    start = core.StartState(
+        qpos=f32(qpos),
+        qvel=f32(qvel),
+        ctrl=f32(ctrl),
+        eq_active=jnp.asarray(eq_active, bool),
+        mocap_pos=f32(mocap_pos),
+        mocap_quat=f32(mocap_quat),
     )
-    obs = core.observe(env, phys)
-    false = jnp.zeros((), bool)
-    grasped = jnp.asarray(np.any(eq_active), bool)
-    return EnvState(
-        physics=phys,
-        obs=obs,
-        reward=jnp.zeros((), jnp.float32),
-        done=false,
-        truncated=false,
-        terminal_obs=obs,
-        step=jnp.zeros((), jnp.int32),
-        task=TaskState(
-            grasped=grasped,
-            installed=false,
-            collided=false,
-            picked_reward_given=grasped,
-            potential=jnp.zeros((), jnp.float32),
-            has_potential=false,
-        ),
-        key=jax.random.key(0),
-        nonfinite=jnp.zeros((), jnp.int32),
-    )
+    return core.state_at(env, start, jax.random.key(0), grasped=bool(np.any(eq_active)))
 
 
 def initial_state(env, ep: dict) -> EnvState:

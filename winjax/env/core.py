@@ -204,15 +204,14 @@ def draw_start(env: Env, key: jax.Array) -> StartState:
     )
 
 
-def reset(env: Env, key: jax.Array) -> EnvState:
-    """A fresh random start (see ``draw_start``) with its observation."""
-    key_start, key_next = jax.random.split(key)
-    start = draw_start(env, key_start)
+def state_at(env: Env, start: StartState, key: jax.Array, grasped=False) -> EnvState:
+    """The first `EnvState` of an episode that starts at ``start`` (``grasped``: the weld is on)."""
     phys = env.physics.init(
         start.qpos, start.qvel, start.ctrl, start.eq_active, start.mocap_pos, start.mocap_quat
     )
     obs = observe(env, phys)
     false = jnp.zeros((), bool)
+    held = jnp.asarray(grasped, bool)
     return EnvState(
         physics=phys,
         obs=obs,
@@ -221,10 +220,16 @@ def reset(env: Env, key: jax.Array) -> EnvState:
         truncated=false,
         terminal_obs=obs,
         step=jnp.zeros((), jnp.int32),
-        task=_task0(),
-        key=key_next,
+        task=_task0().replace(grasped=held, picked_reward_given=held),
+        key=key,
         nonfinite=jnp.zeros((), jnp.int32),
     )
+
+
+def reset(env: Env, key: jax.Array) -> EnvState:
+    """A fresh random start (see ``draw_start``) with its observation."""
+    key_start, key_next = jax.random.split(key)
+    return state_at(env, draw_start(env, key_start), key_next)
 
 
 def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
