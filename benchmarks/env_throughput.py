@@ -54,6 +54,13 @@ def device_info() -> dict:
     }
 
 
+def save_result(path: str, result: dict) -> None:
+    """Writes a benchmark's result JSON, making its folder if needed."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(result, f, indent=2)
+
+
 def time_fn(fn, *args, reps: int):
     """(compile seconds, best run seconds) of a jitted fn."""
     t = time.perf_counter()
@@ -206,9 +213,7 @@ def main(argv=None):
         "rows": rows,
     }
     if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+        save_result(args.out, result)
     return result
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
-import json
 import os
 import sys
 import time
@@ -34,7 +33,7 @@ from winjax.runtime import prepare_jax_runtime  # noqa: E402  (imports no JAX)
 prepare_jax_runtime()
 
 import jax  # noqa: E402
-from env_throughput import device_info, versions  # noqa: E402
+from env_throughput import device_info, save_result, versions  # noqa: E402
 
 
 def peak_bytes() -> int | None:
@@ -260,9 +259,7 @@ def main(argv=None):
         "rows": rows,
     }
     if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+        save_result(args.out, result)
     return result
 
 

@@ -52,8 +52,7 @@ def render(
 
 
 def save_video(path: str, frames, fps: int = 30) -> None:
+    """Writes frames as a GIF or video; the format follows the file's extension."""
     import imageio.v2 as imageio
 
-    imageio.mimsave(path, list(frames), fps=fps) if path.endswith(".gif") else imageio.mimwrite(
-        path, list(frames), fps=fps
-    )
+    imageio.mimsave(path, list(frames), fps=fps)

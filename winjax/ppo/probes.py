@@ -70,6 +70,13 @@ def _advance(env, state: EnvState, obs, context, reward, terminated, time_limit=
     )
 
 
+def _sign_state(key: jax.Array) -> EnvState:
+    """A one-number state whose obs and context are the same random sign."""
+    key_sign, key_state = jax.random.split(key)
+    sign = _random_sign(key_sign)
+    return _state(sign[None], sign, key_state)
+
+
 def _random_sign(key: jax.Array) -> jax.Array:
     return jnp.where(jax.random.bernoulli(key), 1.0, -1.0)
 
@@ -101,9 +108,7 @@ class ObsRewardProbe:
     action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
-        key_sign, key_state = jax.random.split(key)
-        sign = _random_sign(key_sign)
-        return _state(sign[None], sign, key_state)
+        return _sign_state(key)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         sign = state.physics.context
@@ -165,9 +170,7 @@ class ObsActionProbe:
     action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
-        key_sign, key_state = jax.random.split(key)
-        sign = _random_sign(key_sign)
-        return _state(sign[None], sign, key_state)
+        return _sign_state(key)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         sign = state.physics.context
