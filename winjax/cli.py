@@ -81,6 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default=None)
     be.set_defaults(fn=cmd_bench_env)
 
+    from winjax.bench.cli import add_parser as add_convergence_subcommand
+
+    add_convergence_subcommand(bsub)
+
     from winjax.demos.cli import add_demos_subcommands
 
     add_demos_subcommands(sub)

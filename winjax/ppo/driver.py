@@ -140,6 +140,23 @@ class RunResult:
         return jax.jit(lambda obs, key=None: ppo.act(learner, obs, key))
 
 
+@dataclasses.dataclass(eq=False)
+class ProgramCache:
+    """Compiled programs shared by `train` calls that differ only in hyperparameters, keys and budget.
+
+    A benchmark that trains groups of agents one after another passes the same cache to each call: the
+    second call reuses the first one's `PPO` and compiled chunk and eval programs instead of compiling
+    them again (JAX's persistent cache cannot serve programs with host callbacks, such as the C
+    backend's). It is only used when the env, config, demos, seed count, devices and eval settings are
+    the same objects and values; otherwise it is rebuilt.
+    """
+
+    signature: tuple | None = None
+    ppo: PPO | None = None
+    chunks: dict = dataclasses.field(default_factory=dict)
+    eval_program: Callable | None = None
+
+
 def seed_hparams(hparams: HParams, seeds: int) -> HParams:
     """``[S]``-stacked hyperparameters: scalars repeated, already-stacked ones checked."""
     shape = np.shape(hparams.policy_lr)
@@ -215,6 +232,7 @@ def train(
     max_to_keep: int = 2,
     tensorboard: bool = True,
     on_chunk: Callable[[ChunkInfo], None] | None = None,
+    programs: ProgramCache | None = None,
 ) -> RunResult:
     """Trains ``S`` seeds of PPO in chunks of ``eval_every`` updates, evaluating between chunks.
 
@@ -238,6 +256,7 @@ def train(
         max_to_keep: checkpoints kept.
         tensorboard: write TensorBoard events when ``tensorboardX`` is importable.
         on_chunk: called after each chunk's eval with a `ChunkInfo`.
+        programs: a `ProgramCache` to reuse compiled programs across calls (see there).
 
     Returns:
         A `RunResult`.
@@ -255,9 +274,17 @@ def train(
     if budget.env_steps is not None:
         max_updates = min(max_updates, math.ceil(budget.env_steps / config.env_steps_per_update))
 
-    ppo = make_ppo(env, config, demos)
     hp = seed_hparams(hparams, seeds)
     n_seeds = int(np.shape(hp.policy_lr)[0])
+    signature = (id(env), config, id(demos), n_seeds, tuple(devices or ()), eval_episodes, eval_steps)
+    if programs is not None and programs.signature == signature:
+        ppo = programs.ppo
+    else:
+        ppo = make_ppo(env, config, demos)
+        if programs is not None:
+            programs.signature, programs.ppo = signature, ppo
+            programs.chunks.clear()
+            programs.eval_program = None
     mesh = make_mesh(devices)
     check_divisible(config.num_envs, mesh)
     rep = replicated(mesh)
@@ -324,6 +351,8 @@ def train(
     @functools.cache
     def chunk_program(length: int):
         nonlocal compile_s
+        if programs is not None and length in programs.chunks:
+            return programs.chunks[length]
         t0 = time.perf_counter()
         fn = jax.jit(
             functools.partial(chunk, length=length),
@@ -333,14 +362,20 @@ def train(
         )
         compiled = fn.lower(abstract_with(shardings), hp).compile()
         compile_s += time.perf_counter() - t0
+        if programs is not None:
+            programs.chunks[length] = compiled
         return compiled
 
     def abstract_with(sh):
         return jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, sh)
 
-    eval_program = jax.jit(
-        jax.vmap(lambda learner, keys: evaluate(ppo, learner, keys, eval_steps), (0, None))
-    )
+    eval_program = programs.eval_program if programs is not None else None
+    if eval_program is None:
+        eval_program = jax.jit(
+            jax.vmap(lambda learner, keys: evaluate(ppo, learner, keys, eval_steps), (0, None))
+        )
+        if programs is not None:
+            programs.eval_program = eval_program
 
     files = None if out_dir is None else records.RunFiles(out_dir, history, tensorboard=tensorboard)
     bar = _progress_bar(progress, max_updates, driver["updates"])

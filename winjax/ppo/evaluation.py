@@ -25,6 +25,9 @@ class EvalMetrics:
 
     Attributes:
         episode_return: undiscounted return up to the episode's first end (or ``eval_steps``).
+        task_return: the same without the env's shaping terms (the paper's reward: +1 pickup, +2
+            installation, -1 collision, the step penalty); equal to ``episode_return`` for envs
+            without a shaping potential.
         episode_length: control steps up to that end.
         ended: fraction of episodes that ended within ``eval_steps``.
         success_rate: fraction installed (NaN if the env has no task flags).
@@ -33,6 +36,7 @@ class EvalMetrics:
     """
 
     episode_return: jax.Array
+    task_return: jax.Array
     episode_length: jax.Array
     ended: jax.Array
     success_rate: jax.Array
@@ -77,14 +81,20 @@ def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> Ev
     step_env = jax.vmap(_raw_step(env))
     state: EnvState = jax.vmap(env.reset)(keys)
     flags = all(hasattr(state.task, name) for name in TASK_FLAGS)
+    shaped = hasattr(state.task, "potential") and hasattr(state.task, "has_potential")
     n = keys.shape[0]
     zeros_b = jnp.zeros((n,), bool)
 
     def body(carry, _):
-        state, alive, ret, length, installed, grasped, collided = carry
+        state, alive, ret, task_ret, length, installed, grasped, collided = carry
         obs = jnp.nan_to_num(state.obs, nan=0.0, posinf=0.0, neginf=0.0)
         nxt = step_env(state, ppo.act(learner, obs))
-        ret = ret + jnp.where(alive, jnp.nan_to_num(nxt.reward), 0.0)
+        reward = jnp.where(alive, jnp.nan_to_num(nxt.reward), 0.0)
+        ret = ret + reward
+        if shaped:
+            shaping = jnp.where(state.task.has_potential, nxt.task.potential - state.task.potential, 0.0)
+            reward = reward - jnp.where(alive, jnp.nan_to_num(shaping), 0.0)
+        task_ret = task_ret + reward
         length = length + alive.astype(jnp.int32)
         if flags:
             # The raw step keeps the ended episode's flags, so the last alive step's flags are final.
@@ -92,11 +102,12 @@ def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> Ev
             grasped = jnp.where(alive, nxt.task.grasped, grasped)
             collided = jnp.where(alive, nxt.task.collided, collided)
         alive = alive & ~nxt.done
-        return (nxt, alive, ret, length, installed, grasped, collided), None
+        return (nxt, alive, ret, task_ret, length, installed, grasped, collided), None
 
     start = (
         state,
         jnp.ones((n,), bool),
+        jnp.zeros((n,), jnp.float32),
         jnp.zeros((n,), jnp.float32),
         jnp.zeros((n,), jnp.int32),
         zeros_b,
@@ -104,13 +115,14 @@ def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> Ev
         zeros_b,
     )
     with jax.named_scope("ppo/eval"):
-        (_, alive, ret, length, installed, grasped, collided), _ = jax.lax.scan(
+        (_, alive, ret, task_ret, length, installed, grasped, collided), _ = jax.lax.scan(
             body, start, None, length=steps
         )
     nan = jnp.full((), jnp.nan, jnp.float32)
     rate = lambda x: jnp.mean(x.astype(jnp.float32)) if flags else nan  # noqa: E731
     return EvalMetrics(
         episode_return=jnp.mean(ret),
+        task_return=jnp.mean(task_ret),
         episode_length=jnp.mean(length.astype(jnp.float32)),
         ended=jnp.mean((~alive).astype(jnp.float32)),
         success_rate=rate(installed),

@@ -1,0 +1,12 @@
+"""Wall-clock to convergence (M1 against M2 over seeds, demonstrations and N, with peers).
+
+Usage: ``python benchmarks/convergence.py --preset cpu-quick`` (the same as ``winjax bench convergence``);
+``--help`` lists the options. See `winjax.bench.convergence` for what it measures and how.
+"""
+
+import sys
+
+from winjax.bench.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""The convergence benchmark end to end at its ``cpu-quick`` preset (the CI run), and its command line."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from winjax.bench import cli, convergence
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("conv")
+    lines = []
+    p = convergence.preset("cpu-quick")
+    results = convergence.run(p, str(out), seed=0, progress=False, peers=True, log=lines.append)
+    return p, results, out, lines
+
+
+def test_every_agent_is_timed_and_none_is_dropped(quick):
+    p, r, _, _ = quick
+    assert len(r["agents"]) == p.agents == p.seeds * (1 + len(p.demos) * len(p.n_values))
+    for setting in p.settings():
+        rows = [a for a in r["agents"] if a["setting"] == setting.name]
+        assert sorted(a["seed"] for a in rows) == list(range(p.seeds))
+        summary = r["analysis"]["settings"]["success"][setting.name]["summary"]
+        assert summary["n"] == p.seeds and summary["reached"] + summary["censored"] == p.seeds
+    for a in r["agents"]:
+        t = a["times"]["success"]
+        # A tiny budget: nobody converges, so every run is censored at the budget it spent.
+        assert not t["reached"] and t["updates"] == p.budget_updates
+        assert t["env_steps"] == p.budget_updates * p.ppo.env_steps_per_update
+        assert t["wall_s_with_compile"] >= t["wall_s"] > 0
+        if a["demo"] is not None:
+            # Demo transitions count on top of the simulated steps while demos were active.
+            assert t["env_steps_plus_demo"] > t["env_steps"]
+        else:
+            assert t["env_steps_plus_demo"] == t["env_steps"]
+
+
+def test_groups_share_one_compiled_program(quick):
+    p, r, _, _ = quick
+    groups = r["winjax"]["groups"]
+    assert len(groups) == -(-p.agents // p.max_agents) >= 2
+    assert groups[0]["compile_s"] > 0 and all(g["compile_s"] == 0 for g in groups[1:])
+
+
+def test_results_carry_device_versions_config_and_criteria(quick, tmp_path):
+    p, r, out, _ = quick
+    with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
+        saved = json.load(f)
+    assert saved["device"].startswith("CPU") and saved["versions"]["jax"]
+    assert saved["config"]["ppo"]["num_envs"] == p.ppo.num_envs
+    assert saved["criteria"]["patience"] == p.criteria.patience
+    assert [t["name"] for t in saved["criteria"]["thresholds"]] == ["success", "return>0", "return>2.97"]
+    assert saved["date"][:4].isdigit()
+    # Demo diagnostics of the learner for every M2 setting, over the updates with demos.
+    diag = saved["demo_diagnostics"]
+    assert set(diag) == {s.name for s in p.settings() if s.demo is not None}
+    for d in diag.values():
+        assert max(d["update"]) < int(p.hp.demo_updates) and all(v is not None for v in d["demo_ratio"])
+
+
+def test_curves_have_bands_for_every_setting(quick):
+    p, r, _, _ = quick
+    c = r["curves"]
+    assert len(c["env_steps"]) == p.budget_updates // p.criteria.eval_every
+    for name in (s.name for s in p.settings()):
+        for key in ("success_rate", "task_return"):
+            band = c["settings"][name][key]
+            m, lo, hi = (np.asarray(band[k], float) for k in ("mean", "low", "high"))
+            assert np.all(lo <= m + 1e-9) and np.all(m <= hi + 1e-9)
+
+
+def test_plots_are_written_and_not_blank(quick):
+    import imageio.v2 as imageio
+
+    _, r, out, _ = quick
+    assert len(r["plots"]) == 3
+    for path in r["plots"]:
+        img = np.asarray(imageio.imread(path))
+        assert img.std() > 5, f"{path} looks blank"
+
+
+def test_report_and_peers(quick):
+    _, r, _, lines = quick
+    text = lines[-1]
+    assert "time to threshold 'success'" in text and "M2 d0 N2" in text and "brax" in text
+    b = r["brax"]
+    assert "skipped" not in b, b
+    assert b["evals"] and all(0.0 <= e["success_rate"] <= 1.0 for e in b["evals"])
+    assert r["solo"]["compile_s"] > 0 and not r["solo"]["reached"]
+
+
+def test_cli_help_lists_every_option(capsys):
+    from winjax.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["bench", "convergence", "--help"])
+    text = capsys.readouterr().out
+    for flag in ("--preset", "--out", "--seeds", "--budget-updates", "--max-agents", "--no-peers", "--impl"):
+        assert flag in text
+    assert "default: cpu-quick" in text
+    assert tuple(convergence.PRESETS) == cli.PRESET_NAMES
+
+
+def test_cli_rejects_bad_values_in_one_line(capsys):
+    from winjax.cli import main
+
+    assert main(["bench", "convergence", "--seeds", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "winjax: error: --seeds must be >= 1, got 0"
+    with pytest.raises(SystemExit):
+        main(["bench", "convergence", "--preset", "nope"])

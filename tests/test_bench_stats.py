@@ -1,0 +1,98 @@
+"""The convergence benchmark's statistics on synthetic data with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from winjax.bench import stats
+
+
+def test_first_sustained_needs_patience_consecutive_evals():
+    v = [0.1, 0.95, 0.2, 0.9, 0.92, 0.97, 0.3]
+    assert stats.first_sustained(v, 0.9, 1) == 1
+    assert stats.first_sustained(v, 0.9, 3) == 3
+    assert stats.first_sustained(v, 0.9, 4) is None
+    # Strict threshold (the paper's "return > 0"): equal is not enough.
+    assert stats.first_sustained([0.0, 0.0, 1e-3], 0.0, 1, strict=True) == 2
+    # NaN never meets a threshold; a criterion met only at the run's last eval is not yet sustained.
+    assert stats.first_sustained([math.nan, 1.0], 0.5, 2) is None
+    with pytest.raises(ValueError, match="patience"):
+        stats.first_sustained(v, 0.9, 0)
+
+
+def test_censored_runs_count_at_their_budget():
+    c = stats.Censored.of([100, None, 300], budget=1000)
+    np.testing.assert_array_equal(c.times, [100, 1000, 300])
+    np.testing.assert_array_equal(c.censored, [False, True, False])
+    assert (c.n, c.reached) == (3, 2)
+    s = stats.summarize(c)
+    assert s["median"] == 300 and s["censored"] == 1
+    with pytest.raises(ValueError, match="exceeds its budget"):
+        stats.Censored.of([2000], budget=1000)
+
+
+def test_all_censored_is_a_tie_not_a_win():
+    base = stats.Censored.of([None] * 6, budget=500)
+    new = stats.Censored.of([None] * 6, budget=500)
+    sp = stats.speedup(base, new)
+    assert sp["ratio"] == 1.0 and sp["ci"] == (1.0, 1.0)
+    assert stats.probability_of_improvement(base, new)["p"] == 0.5
+    assert stats.verdict(sp["ci"]) == "on par"
+
+
+def test_clear_win_is_faster_with_an_interval_above_one():
+    rng = np.random.default_rng(0)
+    base = stats.Censored.of(list(rng.uniform(900, 1100, 12)), budget=2000)
+    new = stats.Censored.of(list(rng.uniform(180, 220, 12)), budget=2000)
+    sp = stats.speedup(base, new)
+    assert 4.0 < sp["ratio"] < 6.0
+    assert sp["ci"][0] > 1.0 and sp["ci"][0] <= sp["ratio"] <= sp["ci"][1]
+    pi = stats.probability_of_improvement(base, new)
+    assert pi["p"] == 1.0
+    assert stats.verdict(sp["ci"]) == "faster"
+    # The same pair the other way round is slower.
+    back = stats.speedup(new, base)
+    assert stats.verdict(back["ci"]) == "slower"
+    assert stats.probability_of_improvement(new, base)["p"] == 0.0
+
+
+def test_overlapping_settings_are_on_par():
+    rng = np.random.default_rng(1)
+    a = stats.Censored.of(list(rng.normal(1000, 200, 10).clip(1)), budget=5000)
+    b = stats.Censored.of(list(rng.normal(1000, 200, 10).clip(1)), budget=5000)
+    sp = stats.speedup(a, b)
+    assert sp["ci"][0] < 1.0 < sp["ci"][1]
+    assert stats.verdict(sp["ci"]) == "on par"
+    assert 0.2 < stats.probability_of_improvement(a, b)["p"] < 0.8
+
+
+def test_ties_count_half_in_the_probability_of_improvement():
+    base = stats.Censored.of([10, 20], budget=100)
+    new = stats.Censored.of([10, 30], budget=100)
+    # pairs (new, base): (10,10) tie, (10,20) win, (30,10) loss, (30,20) loss -> (0.5 + 1) / 4
+    assert stats.probability_of_improvement(base, new)["p"] == pytest.approx(0.375)
+
+
+def test_iqm_trims_a_quarter_from_each_end():
+    x = np.array([1, 2, 3, 4, 5, 6, 7, 100.0])
+    assert stats.iqm(x) == pytest.approx(np.mean([3, 4, 5, 6]))
+    s = stats.summarize(stats.Censored.of(list(x), budget=1000))
+    lo, hi = s["iqm_ci"]
+    assert lo <= s["iqm"] <= hi
+
+
+def test_single_run_has_no_interval():
+    s = stats.summarize(stats.Censored.of([5], budget=10))
+    assert s["median"] == 5 and all(math.isnan(v) for v in s["iqm_ci"])
+    assert stats.verdict((math.nan, math.nan)) == "undetermined"
+
+
+def test_mean_band_brackets_the_mean():
+    rng = np.random.default_rng(2)
+    curves = rng.uniform(0, 1, (8, 5))
+    curves[:, 0] = 0.25  # a point where every run agrees has a zero-width band
+    mean, lo, hi = stats.mean_band(curves)
+    np.testing.assert_allclose(mean, curves.mean(0))
+    assert np.all(lo <= mean + 1e-12) and np.all(mean <= hi + 1e-12)
+    assert lo[0] == hi[0] == 0.25

@@ -1,0 +1,108 @@
+"""``winjax bench convergence`` (and ``benchmarks/convergence.py``): the parser imports nothing heavy, so
+JAX starts only after `winjax.runtime.prepare_jax_runtime` has set its flags."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+
+PRESET_NAMES = ("cpu-quick", "cpu", "paper", "full")
+
+
+def add_parser(sub) -> None:
+    c = sub.add_parser(
+        "convergence",
+        help="wall-clock to convergence: M1 against M2 over seeds, demos and N, with peers",
+        description="Trains every agent of a preset (settings x seeds, vmapped), reads time to threshold "
+        "off fixed-criteria evals, prints a report and writes JSON and plots.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    c.add_argument("--preset", default="cpu-quick", choices=PRESET_NAMES, help="benchmark set-up")
+    c.add_argument("--out", default=os.path.join("benchmarks", "results"), help="folder for JSON and plots")
+    c.add_argument("--seed", type=int, default=0, help="base PRNG seed")
+    c.add_argument("--seeds", type=int, default=None, help="runs per setting (default: the preset's)")
+    c.add_argument(
+        "--budget-updates", type=int, default=None, help="updates per agent (default: the preset's)"
+    )
+    c.add_argument("--max-agents", type=int, default=None, help="agents per compiled program")
+    c.add_argument("--impl", choices=["jax", "warp"], default=None, help="MJX implementation (GPU presets)")
+    c.add_argument("--pybullet-budget-s", type=float, default=None, help="PyBullet + SB3 training seconds")
+    c.add_argument("--no-peers", action="store_true", help="skip brax and PyBullet")
+    c.add_argument("--no-solo", action="store_true", help="skip the single-agent timing")
+    c.add_argument("--no-progress", action="store_true", help="no progress bars")
+    c.set_defaults(fn=cmd_convergence)
+
+
+def _at_least(name: str, value, low):
+    if value is not None and value < low:
+        raise ValueError(f"--{name} must be >= {low}, got {value}")
+    return value
+
+
+def resolve(args):
+    """The preset with the command line's changes (each checked, naming the flag)."""
+    from winjax.bench.convergence import preset
+
+    p = preset(args.preset)
+    changes = {}
+    if _at_least("seeds", args.seeds, 1) is not None:
+        changes["seeds"] = args.seeds
+    if _at_least("budget-updates", args.budget_updates, 1) is not None:
+        changes["budget_updates"] = args.budget_updates
+        changes["ppo"] = dataclasses.replace(p.ppo, num_updates=args.budget_updates)
+    if _at_least("max-agents", args.max_agents, 1) is not None:
+        changes["max_agents"] = args.max_agents
+    if args.impl is not None:
+        changes["env"] = dataclasses.replace(p.env, mjx_impl=args.impl)
+    if _at_least("pybullet-budget-s", args.pybullet_budget_s, 0) is not None:
+        changes["pybullet_budget_s"] = args.pybullet_budget_s or None
+    if args.no_solo:
+        changes["solo"] = False
+    return dataclasses.replace(p, **changes)
+
+
+def enable_compilation_cache() -> None:
+    """JAX's persistent compilation cache (``WINJAX_JAX_CACHE``, default ~/.cache/winjax/jax)."""
+    import jax
+
+    path = os.environ.get(
+        "WINJAX_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "winjax", "jax")
+    )
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def cmd_convergence(args) -> int:
+    from winjax.bench.convergence import run
+
+    p = resolve(args)
+    enable_compilation_cache()
+
+    def log(line: str) -> None:
+        # Progress lines to stderr; the report to stdout.
+        print(
+            line,
+            file=sys.stderr if line.startswith(("winjax:", "brax:", "pybullet")) else sys.stdout,
+            flush=True,
+        )
+
+    run(p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log)
+    return 0
+
+
+def main(argv=None) -> int:
+    """``python benchmarks/convergence.py ...``: the same as ``winjax bench convergence ...``."""
+    from winjax.runtime import prepare_jax_runtime
+
+    parser = argparse.ArgumentParser(prog="benchmarks/convergence.py")
+    sub = parser.add_subparsers(dest="cmd")
+    add_parser(sub)
+    args = parser.parse_args(["convergence", *(sys.argv[1:] if argv is None else argv)])
+    prepare_jax_runtime()
+    try:
+        return args.fn(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"convergence: error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,883 @@
+"""Wall-clock to convergence: the seed paper's experiment (M1 against ten M2 agents) with many seeds.
+
+Every agent (a setting — M1, or M2 with demonstration d and N demo updates — times a seed) is one
+slice of a vmapped driver run (`winjax.ppo.driver.train`): a whole group of agents is one compiled
+program, cut into chunks of ``eval_every`` updates with an eval of the deterministic policy on fixed
+start states after each. Groups of at most ``max_agents`` run one after another through the same
+program (the last group padded), so memory fits and progress shows. Time to threshold is read off the
+eval history with criteria fixed before the run (`Criteria`) and censored at the budget; the statistics
+are in `winjax.bench.stats`. Peers (brax's PPO on the same env, PyBullet + Stable-Baselines3 on a CPU)
+run in the same process, after winjax, on the same machine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from winjax.bench import stats
+from winjax.env.config import EnvConfig
+from winjax.ppo.config import HParams, PPOConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Criteria:
+    """Convergence criteria, fixed before a run and written into its results.
+
+    Attributes:
+        eval_every: K, updates between evaluations.
+        eval_episodes: fixed start states of every evaluation (the same for all agents).
+        eval_steps: eval horizon (None: the env's ``max_steps``).
+        patience: M, consecutive evaluations a criterion must hold for.
+        success_rate: the success threshold (fraction of eval episodes installed, ``>=``).
+        task_returns: the paper's thresholds on the mean task return (unshaped reward, ``>``).
+    """
+
+    eval_every: int = 10
+    eval_episodes: int = 32
+    eval_steps: int | None = None
+    patience: int = 3
+    success_rate: float = 0.9
+    task_returns: tuple[float, ...] = (0.0, 2.97)
+
+    def __post_init__(self):
+        for name in ("eval_every", "eval_episodes", "patience"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"Criteria.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 < self.success_rate <= 1.0:
+            raise ValueError(f"Criteria.success_rate must lie in (0, 1], got {self.success_rate}")
+
+    def thresholds(self) -> list[dict]:
+        """Each criterion as ``{name, metric, threshold, strict}``; the first is the primary one."""
+        rows = [
+            {"name": "success", "metric": "success_rate", "threshold": self.success_rate, "strict": False}
+        ]
+        rows += [
+            {"name": f"return>{r:g}", "metric": "task_return", "threshold": r, "strict": True}
+            for r in self.task_returns
+        ]
+        return rows
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """One arm of the experiment: M1 (``demo`` None) or M2 with demonstration ``demo`` and N updates."""
+
+    demo: int | None
+    n: int
+
+    @property
+    def name(self) -> str:
+        return "M1" if self.demo is None else f"M2 d{self.demo} N{self.n}"
+
+
+@dataclasses.dataclass(frozen=True)
+class ConvergencePreset:
+    """A complete, frozen benchmark set-up.
+
+    Attributes:
+        seeds: runs per setting.
+        demos: bundled demonstrations used (indices); empty: M1 only.
+        n_values: N values swept for every demonstration.
+        budget_updates: updates per agent at most (time to threshold is censored here).
+        budget_minutes: wall-clock limit per group (None: none); agents stopped by it are censored at
+            the update they reached.
+        max_agents: agents per compiled program (a group).
+        solo: also train one agent (``solo_setting``) alone, for the single-agent time to threshold.
+        brax: run brax's PPO on the same env, same batch shape, for ``brax_budget_updates`` updates.
+        pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
+        paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
+    """
+
+    name: str
+    description: str
+    env: EnvConfig
+    ppo: PPOConfig
+    hp: HParams
+    criteria: Criteria
+    seeds: int
+    demos: tuple[int, ...]
+    n_values: tuple[int, ...]
+    budget_updates: int
+    budget_minutes: float | None = None
+    max_agents: int = 64
+    solo: bool = True
+    solo_setting: Setting = Setting(None, 0)
+    brax: bool = True
+    brax_budget_updates: int | None = None
+    pybullet_budget_s: float | None = None
+    paper_seed0: bool = False
+
+    def settings(self) -> list[Setting]:
+        out = [Setting(None, 0)]
+        out += [Setting(d, n) for d in self.demos for n in self.n_values]
+        return out
+
+    @property
+    def agents(self) -> int:
+        return self.seeds * len(self.settings())
+
+
+def _shaped_quick_env(**overrides) -> EnvConfig:
+    base = dict(backend="c", observation="rich", max_steps=200)
+    base.update(overrides)
+    return EnvConfig.shaped(**base)
+
+
+def _cpu_quick() -> ConvergencePreset:
+    # Exercises the whole pipeline in about two minutes on a 2-core CPU (run in CI); converges nothing.
+    env = _shaped_quick_env(max_steps=40)
+    ppo = PPOConfig(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2, num_updates=4, demo_slot=16)
+    hp = HParams.create(policy_lr=1e-3, value_lr=1e-3, gamma=0.98, demo_updates=2)
+    crit = Criteria(eval_every=2, eval_episodes=2, patience=1)
+    return ConvergencePreset(
+        "cpu-quick",
+        "the whole pipeline in minutes on a 2-core CPU (2 seeds x {M1, 2 demos} x N 2; no convergence)",
+        env,
+        ppo,
+        hp,
+        crit,
+        seeds=2,
+        demos=(0, 1),
+        n_values=(2,),
+        budget_updates=4,
+        max_agents=4,
+        brax=True,
+        brax_budget_updates=4,
+    )
+
+
+def _cpu() -> ConvergencePreset:
+    # The same-CPU comparison: winjax's C-MuJoCo path against brax and PyBullet + SB3, 10 minutes each.
+    env = _shaped_quick_env()
+    ppo = PPOConfig(
+        num_envs=64,
+        unroll_length=32,
+        num_minibatches=4,
+        num_epochs=4,
+        num_updates=400,
+        policy_hidden=(64, 64),
+        value_hidden=(64, 64),
+        demo_slot=256,
+    )
+    hp = HParams.create(policy_lr=1e-3, value_lr=1e-3, gamma=0.98, init_log_std=-0.5, demo_updates=20)
+    crit = Criteria(eval_every=10, eval_episodes=16, patience=2)
+    return ConvergencePreset(
+        "cpu",
+        "one agent on a 2-core CPU against brax and PyBullet + SB3, 10 minutes each",
+        env,
+        ppo,
+        hp,
+        crit,
+        seeds=1,
+        demos=(),
+        n_values=(),
+        budget_updates=400,
+        budget_minutes=10.0,
+        max_agents=1,
+        solo=False,
+        brax=True,
+        pybullet_budget_s=600.0,
+    )
+
+
+def _gpu_ppo(num_envs: int, updates: int, demo_slot: int) -> PPOConfig:
+    return PPOConfig(
+        num_envs=num_envs,
+        unroll_length=32,
+        num_minibatches=4,
+        num_epochs=4,
+        num_updates=updates,
+        policy_hidden=(64, 64),
+        value_hidden=(64, 64),
+        demo_slot=demo_slot,
+    )
+
+
+def _gpu_env(**overrides) -> EnvConfig:
+    base = dict(backend="mjx", mjx_impl="warp", observation="rich", max_steps=200)
+    base.update(overrides)
+    return EnvConfig.shaped(**base)
+
+
+def _gpu_hp(**overrides) -> HParams:
+    base = dict(policy_lr=1e-3, value_lr=1e-3, gamma=0.98, init_log_std=-0.5, demo_updates=20)
+    base.update(overrides)
+    return HParams.create(**base)
+
+
+def _paper() -> ConvergencePreset:
+    return ConvergencePreset(
+        "paper",
+        "the paper's protocol: M1 and ten M2 agents (one demonstration each, N = 20), 10 seeds each; "
+        "seed 0 alone is the paper's one-agent-per-setting run",
+        _gpu_env(),
+        _gpu_ppo(128, 300, 256),
+        _gpu_hp(),
+        Criteria(eval_every=10, eval_episodes=32, patience=2),
+        seeds=10,
+        demos=tuple(range(10)),
+        n_values=(20,),
+        budget_updates=300,
+        max_agents=128,
+        paper_seed0=True,
+    )
+
+
+def _full() -> ConvergencePreset:
+    return ConvergencePreset(
+        "full",
+        "10 seeds x {M1, ten demonstrations} x N in {1, 5, 10, 20}: 410 agents on one GPU",
+        _gpu_env(),
+        _gpu_ppo(128, 300, 256),
+        _gpu_hp(),
+        Criteria(eval_every=10, eval_episodes=32, patience=2),
+        seeds=10,
+        demos=tuple(range(10)),
+        n_values=(1, 5, 10, 20),
+        budget_updates=300,
+        max_agents=205,
+        paper_seed0=True,
+    )
+
+
+PRESETS = {"cpu-quick": _cpu_quick, "cpu": _cpu, "paper": _paper, "full": _full}
+
+
+def preset(name: str) -> ConvergencePreset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown convergence preset {name!r}: choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]()
+
+
+# ---------------------------------------------------------------------------------------------------
+# Running winjax.
+
+
+def agent_hparams(p: ConvergencePreset, settings: Sequence[Setting]) -> list[HParams]:
+    import jax.numpy as jnp
+
+    out = []
+    for s in settings:
+        n = 0 if s.demo is None else s.n
+        out.append(
+            p.hp.replace(
+                demo_updates=jnp.asarray(n, jnp.int32), demo_index=jnp.asarray(s.demo or 0, jnp.int32)
+            )
+        )
+    return out
+
+
+def load_demos(p: ConvergencePreset, env):
+    """The preset's bundled demonstrations as the learner's `DemoSet` (None for M1 only)."""
+    if not p.demos:
+        return None
+    from winjax.demos.bundled import load_bundled
+    from winjax.demos.preprocess import to_demo_set
+
+    recorded = load_bundled(env)
+    if max(p.demos) >= recorded.num_episodes:
+        raise ValueError(f"preset {p.name} uses demo {max(p.demos)} but {recorded.num_episodes} are bundled")
+    # Every bundled demo goes on device; a setting's demo index is the bundled episode's number.
+    demo_set, _ = to_demo_set(
+        recorded,
+        np.asarray(env.consts.max_delta),
+        n_rows=p.ppo.demo_slot,
+        gamma=float(p.hp.gamma),
+        step_penalty=env.config.step_penalty,
+        env=env,
+    )
+    return demo_set
+
+
+def _curves(evals: list[dict], agents: int) -> dict[str, np.ndarray]:
+    """Eval rows into arrays ``[agents, evals]`` per metric (plus the update of each eval)."""
+    updates = sorted({r["update"] for r in evals})
+    index = {u: i for i, u in enumerate(updates)}
+    out = {"update": np.asarray(updates, np.int64)}
+    for key in ("success_rate", "task_return", "episode_return", "pickup_rate", "collision_rate"):
+        arr = np.full((agents, len(updates)), np.nan)
+        for r in evals:
+            v = r.get(key)
+            arr[r["seed"], index[r["update"]]] = np.nan if v is None else v
+        out[key] = arr
+    return out
+
+
+def run_group(
+    env, p: ConvergencePreset, hps: list[HParams], demos, seed: int, progress: bool, programs=None
+) -> dict:
+    """One compiled program over ``len(hps)`` agents; returns their eval curves and the clock."""
+    import jax
+
+    from winjax.ppo.config import stack_hparams
+    from winjax.ppo.driver import Budget, StopCriteria, train
+
+    c = p.criteria
+    t0 = time.perf_counter()
+    result = train(
+        env,
+        p.ppo,
+        stack_hparams(hps),
+        demos,
+        key=jax.random.key(seed),
+        seeds=len(hps),
+        eval_every=c.eval_every,
+        eval_episodes=c.eval_episodes,
+        eval_steps=c.eval_steps,
+        stop=StopCriteria(success_rate=c.success_rate, patience=c.patience),
+        budget=Budget(
+            updates=p.budget_updates, seconds=None if p.budget_minutes is None else 60 * p.budget_minutes
+        ),
+        progress=progress,
+        tensorboard=False,
+        programs=programs,
+    )
+    total_s = time.perf_counter() - t0
+    curves = _curves(result.evals, len(hps))
+    timing = result.history["timing"]
+    # The clock at each eval: training and eval seconds so far (compiles apart).
+    clock = np.cumsum([t["chunk_s"] + t["eval_s"] for t in timing])
+    steps_rate = [t["env_steps_per_s"] for t in timing]
+    metrics = result.history["updates"]
+    return {
+        "curves": curves,
+        "clock_s": clock,
+        "compile_s": result.compile_s,
+        "total_s": total_s,
+        "updates": result.updates,
+        "stop_reason": result.stop_reason,
+        "env_steps_per_s": float(np.median(steps_rate[1:] or steps_rate)) if steps_rate else math.nan,
+        "update_rows": metrics,
+    }
+
+
+def _pad(items: list, size: int) -> tuple[list, int]:
+    return items + [items[-1]] * (size - len(items)), len(items)
+
+
+def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=print) -> dict:
+    """Trains every agent of the preset; per agent its curves, and per group its clock and compile."""
+    from winjax.env import make_env
+    from winjax.ppo.driver import ProgramCache
+
+    env = make_env(p.env)
+    programs = ProgramCache()
+    settings = p.settings()
+    demos = load_demos(p, env)
+    agents = [(s, k) for s in settings for k in range(p.seeds)]
+    hps = agent_hparams(p, [s for s, _ in agents])
+    groups = []
+    size = min(p.max_agents, len(agents))
+    for start in range(0, len(agents), size):
+        chunk, real = _pad(hps[start : start + size], size)
+        log(f"winjax: agents {start}-{start + real - 1} of {len(agents)} ({size} per program)")
+        g = run_group(env, p, chunk, demos, seed + start, progress, programs)
+        g["agents"] = list(range(start, start + real))
+        g["curves"] = {k: (v[:real] if v.ndim == 2 else v) for k, v in g["curves"].items()}
+        g["update_rows"] = [r for r in g["update_rows"] if r["seed"] < real]
+        groups.append(g)
+        log(
+            f"winjax: group done in {g['total_s']:.1f}s (compile {g['compile_s']:.1f}s), "
+            f"{g['updates']} updates, {g['env_steps_per_s']:,.0f} env steps/s, stop: {g['stop_reason']}"
+        )
+    return {"env": env, "settings": settings, "agents": agents, "groups": groups}
+
+
+def agent_times(p: ConvergencePreset, run: dict) -> list[dict]:
+    """Per agent and criterion: time to threshold in updates, env steps and seconds (or censored)."""
+    per_update = p.ppo.env_steps_per_update
+    out = []
+    for g in run["groups"]:
+        curves, clock = g["curves"], g["clock_s"]
+        updates = curves["update"]
+        demo_rows = np.zeros((len(g["agents"]), max(g["updates"], 1)), np.int64)
+        for r in g["update_rows"]:
+            demo_rows[r["seed"], r["update"]] = r.get("demo_rows") or 0
+        demo_cum = np.cumsum(demo_rows, axis=1)
+        for row, agent in enumerate(g["agents"]):
+            setting, seed = run["agents"][agent]
+            times = {}
+            for crit in p.criteria.thresholds():
+                i = stats.first_sustained(
+                    curves[crit["metric"]][row], crit["threshold"], p.criteria.patience, crit["strict"]
+                )
+                reached = i is not None
+                # Censored at the last update observed: the budget, or where the group stopped (a
+                # wall-clock budget, or every agent meeting the primary criterion).
+                u = int(updates[i]) if reached else int(g["updates"])
+                wall = float(clock[i]) if reached else float(clock[-1]) if len(clock) else math.nan
+                times[crit["name"]] = {
+                    "reached": reached,
+                    "updates": u,
+                    "env_steps": u * per_update,
+                    # Demo rows take slot places of simulated rows; counted on top, as the samples seen.
+                    "env_steps_plus_demo": u * per_update
+                    + int(demo_cum[row, min(u, demo_cum.shape[1]) - 1] if u else 0),
+                    "wall_s": wall,
+                    "wall_s_with_compile": wall + g["compile_s"],
+                }
+            out.append(
+                {
+                    "agent": agent,
+                    "setting": setting.name,
+                    "demo": setting.demo,
+                    "n": setting.n,
+                    "seed": seed,
+                    "times": times,
+                }
+            )
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# Statistics of a run.
+
+
+def _censored(rows: list[dict], crit: str, unit: str) -> stats.Censored:
+    return stats.Censored.of(
+        [r["times"][crit][unit] if r["times"][crit]["reached"] else None for r in rows],
+        [r["times"][crit][unit] for r in rows],
+    )
+
+
+def analyse(p: ConvergencePreset, times: list[dict], unit: str = "env_steps") -> dict:
+    """Per setting and criterion: summaries; per M2 setting: speed-up over M1, P(improvement), verdict."""
+    by_setting: dict[str, list[dict]] = {}
+    for r in times:
+        by_setting.setdefault(r["setting"], []).append(r)
+    out = {"unit": unit, "settings": {}, "verdicts": {}, "seed0": {}}
+    for crit in p.criteria.thresholds():
+        name = crit["name"]
+        base = _censored(by_setting["M1"], name, unit)
+        per = {}
+        for setting, rows in by_setting.items():
+            c = _censored(rows, name, unit)
+            entry = {"summary": stats.summarize(c)}
+            if setting != "M1":
+                entry["speedup_iqm"] = stats.speedup(base, c, stats.iqm)
+                entry["speedup_median"] = stats.speedup(base, c, stats.median)
+                entry["p_improvement"] = stats.probability_of_improvement(base, c)
+                entry["verdict"] = stats.verdict(entry["speedup_iqm"]["ci"])
+            per[setting] = entry
+        out["settings"][name] = per
+        counts = {}
+        for entry in per.values():
+            if "verdict" in entry:
+                counts[entry["verdict"]] = counts.get(entry["verdict"], 0) + 1
+        out["verdicts"][name] = counts
+        if p.paper_seed0:
+            # The paper's protocol: one run per setting; faster/slower by at least one eval interval.
+            seed0 = {r["setting"]: r for r in times if r["seed"] == 0}
+            t1 = seed0["M1"]["times"][name]
+            step = p.criteria.eval_every * (p.ppo.env_steps_per_update if unit == "env_steps" else 1)
+            v = {}
+            for setting, r in seed0.items():
+                if setting == "M1":
+                    continue
+                t2 = r["times"][name]
+                if not (t1["reached"] or t2["reached"]):
+                    v[setting] = "on par"
+                elif t2[unit] + step <= t1[unit] and t2["reached"]:
+                    v[setting] = "faster"
+                elif t1[unit] + step <= t2[unit] and t1["reached"]:
+                    v[setting] = "slower"
+                else:
+                    v[setting] = "on par"
+            out["seed0"][name] = {
+                "verdicts": v,
+                "counts": {k: sum(1 for x in v.values() if x == k) for k in ("faster", "on par", "slower")},
+            }
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# Peers.
+
+
+class _StopBrax(Exception):
+    pass
+
+
+def run_brax(p: ConvergencePreset, env, log=print) -> dict:
+    """brax's PPO on `BraxWindowEnv(env)`: same envs, unroll, minibatches, epochs and learning rate.
+
+    brax evaluates on its own random start states (``num_eval_envs`` of them) with the deterministic
+    policy; its success rate is ``eval/episode_installed`` (the installation flag summed over each eval
+    episode, which ends at installation). It is stopped at the same criterion as winjax.
+    """
+    import functools
+
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as brax_ppo
+
+    from winjax.env.brax_adapter import BraxWindowEnv, install_brax_jax_shim
+
+    install_brax_jax_shim()
+    c, cfg, hp = p.criteria, p.ppo, p.hp
+    updates = p.brax_budget_updates or p.budget_updates
+    per_update = cfg.env_steps_per_update
+    evals, streak = [], [0]
+    t0 = time.perf_counter()
+
+    def progress(step, metrics):
+        if "eval/episode_installed" not in metrics:
+            return
+        row = {
+            "env_steps": int(step),
+            "wall_s_with_compile": time.perf_counter() - t0,
+            "success_rate": float(metrics["eval/episode_installed"]),
+            "episode_return": float(metrics["eval/episode_reward"]),
+        }
+        evals.append(row)
+        streak[0] = streak[0] + 1 if row["success_rate"] >= c.success_rate else 0
+        if streak[0] >= c.patience:
+            raise _StopBrax
+
+    network_factory = functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=cfg.policy_hidden,
+        value_hidden_layer_sizes=cfg.value_hidden,
+    )
+    stopped = False
+    try:
+        brax_ppo.train(
+            environment=BraxWindowEnv(env),
+            num_timesteps=updates * per_update,
+            num_evals=max(2, updates // c.eval_every + 1),
+            num_eval_envs=c.eval_episodes,
+            num_envs=cfg.num_envs,
+            episode_length=env.config.max_steps,
+            unroll_length=cfg.unroll_length,
+            batch_size=cfg.num_envs // cfg.num_minibatches,
+            num_minibatches=cfg.num_minibatches,
+            num_updates_per_batch=cfg.num_epochs,
+            normalize_observations=cfg.normalize_obs,
+            learning_rate=float(hp.policy_lr),
+            discounting=float(hp.gamma),
+            gae_lambda=float(hp.gae_lambda),
+            clipping_epsilon=float(hp.clip_eps),
+            entropy_cost=float(hp.ent_coef),
+            max_grad_norm=float(hp.max_grad_norm),
+            network_factory=network_factory,
+            progress_fn=progress,
+            seed=0,
+        )
+    except _StopBrax:
+        stopped = True
+    total = time.perf_counter() - t0
+    i = stats.first_sustained([e["success_rate"] for e in evals], c.success_rate, c.patience)
+    out = {
+        "config": "brax.training.agents.ppo.train, same num_envs/unroll/minibatches/epochs/lr/gamma/lambda",
+        "evals": evals,
+        "total_s": total,
+        "stopped_at_threshold": stopped,
+        "budget_env_steps": updates * per_update,
+        "time_to_success": None
+        if i is None
+        else {"env_steps": evals[i]["env_steps"], "wall_s_with_compile": evals[i]["wall_s_with_compile"]},
+    }
+    if len(evals) >= 2 and evals[-1]["env_steps"] > evals[0]["env_steps"]:
+        out["env_steps_per_s"] = (evals[-1]["env_steps"] - evals[0]["env_steps"]) / (
+            evals[-1]["wall_s_with_compile"] - evals[0]["wall_s_with_compile"]
+        )
+    log(f"brax: {len(evals)} evals in {total:.1f}s, time to success: {out['time_to_success']}")
+    return out
+
+
+def run_pybullet(p: ConvergencePreset, log=print) -> dict:
+    """The seed's own stack (PyBullet + Stable-Baselines3 PPO) on this CPU, if installed (extra ``peers``)."""
+    try:
+        from winjax.bench import pybullet_peer
+    except ImportError as e:
+        return {"skipped": f"PyBullet peer unavailable ({e}); pip install -e '.[peers]'"}
+    c = p.criteria
+    res = pybullet_peer.train(
+        budget_s=p.pybullet_budget_s,
+        seed=0,
+        eval_every_steps=c.eval_every * p.ppo.env_steps_per_update,
+        eval_episodes=c.eval_episodes,
+        success_threshold=c.success_rate,
+        patience=c.patience,
+        max_steps=p.env.max_steps,
+    )
+    log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
+    return res
+
+
+# ---------------------------------------------------------------------------------------------------
+# Report, files and the command line.
+
+
+def versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for name in (
+        "jax",
+        "jaxlib",
+        "mujoco",
+        "mujoco-mjx",
+        "brax",
+        "flax",
+        "optax",
+        "warp-lang",
+        "mujoco-warp",
+    ):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def device_name() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"CPU ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
+    return f"{d.device_kind} x{jax.device_count()}"
+
+
+def _fmt_ci(x: dict, key: str) -> str:
+    lo, hi = x[key + "_ci"]
+    return f"{x[key]:,.0f} [{lo:,.0f}, {hi:,.0f}]"
+
+
+def report(p: ConvergencePreset, results: dict) -> str:
+    lines = [f"# convergence {p.name} on {results['device']} ({results['date']})"]
+    a = results["analysis"]
+    for crit, per in a["settings"].items():
+        lines.append(f"\n## time to threshold '{crit}' in {a['unit']} (IQM / median with 95% CI; censored)")
+        lines.append(
+            f"{'setting':<16} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
+        )
+        for setting, e in per.items():
+            s = e["summary"]
+            row = f"{setting:<16} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
+            if "speedup_iqm" in e:
+                sp = e["speedup_iqm"]
+                row += f" {sp['ratio']:6.2f} [{sp['ci'][0]:.2f}, {sp['ci'][1]:.2f}] {e['p_improvement']['p']:>8.2f}"
+                row += f"  {e['verdict']}"
+            lines.append(row)
+        if a["verdicts"].get(crit):
+            lines.append(f"verdicts over seeds: {a['verdicts'][crit]}")
+        if crit in a.get("seed0", {}):
+            lines.append(f"the paper's one-seed protocol (seed 0): {a['seed0'][crit]['counts']}")
+    w = results["winjax"]
+    lines.append(
+        f"\nwinjax: {w['agents']} agents in {w['groups_run']} group(s) of one program, compile {w['compile_s']:.1f}s, "
+        f"run {w['run_s']:.1f}s, {w['env_steps_per_s']:,.0f} env steps/s (all agents, learning included)"
+    )
+    if "solo" in results:
+        s = results["solo"]
+        lines.append(
+            f"solo agent ({s['setting']}): compile {s['compile_s']:.1f}s; success after "
+            f"{s['time_to_success']}"
+        )
+    for peer in ("brax", "pybullet"):
+        if peer in results:
+            r = results[peer]
+            if "skipped" in r:
+                lines.append(f"{peer}: skipped: {r['skipped']}")
+            else:
+                lines.append(
+                    f"{peer}: {r.get('env_steps_per_s', r.get('train_steps_per_s', math.nan)):,.0f} env steps/s, "
+                    f"time to success {r.get('time_to_success') or r.get('time_to_threshold')}"
+                )
+    return "\n".join(lines)
+
+
+def _json_default(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if dataclasses.is_dataclass(x):
+        return dataclasses.asdict(x)
+    return str(x)
+
+
+def write_json(path: str, data: dict) -> None:
+    """Written whole or not at all (a temporary file renamed into place)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1, default=_json_default, allow_nan=False)
+    os.replace(tmp, path)
+
+
+def _finite(x):
+    """NaN and inf as None, so the JSON is valid everywhere."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    return x
+
+
+def run(
+    p: ConvergencePreset,
+    out_dir: str | None,
+    seed: int = 0,
+    progress: bool = True,
+    peers: bool = True,
+    log=print,
+) -> dict:
+    """Runs the preset (winjax, the solo agent, the peers), writes JSON and plots, returns the results."""
+    from winjax.ppo.checkpoint import hparams_to_json
+
+    date = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    results: dict = {
+        "preset": p.name,
+        "description": p.description,
+        "date": date,
+        "device": device_name(),
+        "versions": versions(),
+        "config": {
+            "env": dataclasses.asdict(p.env),
+            "ppo": dataclasses.asdict(p.ppo),
+            "hp": hparams_to_json(p.hp),
+            "seeds": p.seeds,
+            "demos": list(p.demos),
+            "n_values": list(p.n_values),
+            "budget_updates": p.budget_updates,
+            "budget_minutes": p.budget_minutes,
+            "max_agents": p.max_agents,
+        },
+        "criteria": dict(
+            dataclasses.asdict(p.criteria),
+            thresholds=p.criteria.thresholds(),
+            time_to_threshold="the first eval from which the criterion holds for `patience` consecutive "
+            "evals; runs that never reach it are censored at the budget",
+        ),
+    }
+    t0 = time.perf_counter()
+    if p.solo:
+        results["solo"] = run_solo(p, seed, progress, log)
+    w = run_winjax(p, seed, progress, log)
+    times = agent_times(p, w)
+    groups = w["groups"]
+    n_steps = sum(g["updates"] * p.ppo.env_steps_per_update * len(g["agents"]) for g in groups)
+    run_s = sum(g["clock_s"][-1] for g in groups if len(g["clock_s"]))
+    results["winjax"] = {
+        "agents": len(w["agents"]),
+        "groups_run": len(groups),
+        "compile_s": sum(g["compile_s"] for g in groups),
+        "run_s": run_s,
+        "total_s": sum(g["total_s"] for g in groups),
+        "env_steps_per_s": n_steps / run_s if run_s else math.nan,
+        "groups": [
+            {k: g[k] for k in ("agents", "compile_s", "total_s", "updates", "stop_reason", "env_steps_per_s")}
+            for g in groups
+        ],
+    }
+    results["agents"] = times
+    results["analysis"] = analyse(p, times)
+    results["analysis_updates"] = analyse(p, times, "updates")
+    results["curves"] = _setting_curves(w, p)
+    results["demo_diagnostics"] = _demo_diagnostics(w)
+    if peers and p.brax:
+        try:
+            results["brax"] = run_brax(p, w["env"], log)
+        except Exception as e:  # a peer failing must not lose winjax's results
+            results["brax"] = {"skipped": f"{type(e).__name__}: {e}"}
+    if peers and p.pybullet_budget_s:
+        results["pybullet"] = run_pybullet(p, log)
+    results["wall_s_total"] = time.perf_counter() - t0
+    results = _finite(results)
+    if out_dir:
+        from winjax.bench import plots
+
+        os.makedirs(out_dir, exist_ok=True)
+        write_json(os.path.join(out_dir, f"convergence_{p.name}.json"), results)
+        results["plots"] = plots.plot_all(results, out_dir, p.name)
+    log(report(p, results))
+    return results
+
+
+def run_solo(p: ConvergencePreset, seed: int, progress: bool, log=print) -> dict:
+    """One agent alone, timed from the start including compilation (the single-agent figure)."""
+    solo = dataclasses.replace(p, seeds=1, demos=(), n_values=(), max_agents=1, solo=False)
+    if p.solo_setting.demo is not None:
+        solo = dataclasses.replace(solo, demos=(p.solo_setting.demo,), n_values=(p.solo_setting.n,))
+    t0 = time.perf_counter()
+    w = run_winjax(solo, seed + 10_000, progress, log)
+    wall = time.perf_counter() - t0
+    times = agent_times(solo, w)
+    pick = [t for t in times if t["setting"] == p.solo_setting.name] or times
+    g = w["groups"][0]
+    t = pick[0]["times"]["success"]
+    return {
+        "setting": p.solo_setting.name,
+        "compile_s": g["compile_s"],
+        "wall_s_total_with_setup": wall,
+        "reached": t["reached"],
+        "time_to_success": t,
+        "env_steps_per_s": g["env_steps_per_s"],
+    }
+
+
+def _setting_curves(w: dict, p: ConvergencePreset) -> dict:
+    """Per setting: mean success rate and task return over seeds with 95 % bands, against env steps.
+
+    Groups stop at the threshold; their last eval is carried forward to the budget so every seed
+    contributes at every point.
+    """
+    n_points = p.budget_updates // p.criteria.eval_every
+    grid = (np.arange(1, n_points + 1) * p.criteria.eval_every).astype(int)
+    per_agent = {}
+    for g in w["groups"]:
+        upd = g["curves"]["update"]
+        for row, agent in enumerate(g["agents"]):
+            vals = {}
+            for key in ("success_rate", "task_return"):
+                y = g["curves"][key][row]
+                idx = np.searchsorted(upd, grid, side="right") - 1
+                vals[key] = (
+                    np.where(idx >= 0, y[np.clip(idx, 0, len(y) - 1)], np.nan) if len(y) else grid * np.nan
+                )
+            per_agent[agent] = vals
+    out = {
+        "updates": grid.tolist(),
+        "env_steps": (grid * p.ppo.env_steps_per_update).tolist(),
+        "settings": {},
+    }
+    for s in w["settings"]:
+        ids = [i for i, (st, _) in enumerate(w["agents"]) if st == s]
+        entry = {}
+        for key in ("success_rate", "task_return"):
+            arr = np.stack([per_agent[i][key] for i in ids])
+            mean, lo, hi = stats.mean_band(arr)
+            entry[key] = {"mean": mean.tolist(), "low": lo.tolist(), "high": hi.tolist()}
+        out["settings"][s.name] = entry
+    return out
+
+
+def _demo_diagnostics(w: dict) -> dict:
+    """Per setting: the learner's demo-row statistics over the updates where demos were active."""
+    keys = ("demo_ratio", "demo_clip_frac", "demo_abs_adv", "demo_abs_adv_raw")
+    out = {}
+    for g in w["groups"]:
+        for r in g["update_rows"]:
+            if not r.get("demo_active"):
+                continue
+            setting, _ = w["agents"][g["agents"][r["seed"]]]
+            d = out.setdefault(setting.name, {k: [] for k in keys} | {"update": []})
+            d["update"].append(r["update"])
+            for k in keys:
+                d[k].append(r.get(k))
+    return out

@@ -1,0 +1,142 @@
+"""Plots of a convergence run (from its results dict alone, so a committed JSON can be re-plotted).
+
+- ``curves``: Figure-4 style learning curves, mean success rate and task return per setting with 95 %
+  bootstrap bands over seeds, M1 against the M2 settings.
+- ``per_demo``: time to the success threshold per demonstration (IQM with its interval; M1's as a band).
+- ``speedup_vs_n``: the M2/M1 speed-up (IQM ratio and interval) against N, one line per demonstration.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+_M2 = re.compile(r"M2 d(\d+) N(\d+)")
+
+
+def _parse(setting: str) -> tuple[int, int] | None:
+    m = _M2.fullmatch(setting)
+    return (int(m.group(1)), int(m.group(2))) if m else None
+
+
+def plot_curves(results: dict, path: str) -> str:
+    c = results["curves"]
+    x = np.asarray(c["env_steps"], float)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    settings = list(c["settings"])
+    m2 = [s for s in settings if s != "M1"]
+    # One line per N (demos pooled by averaging their means) keeps many settings readable.
+    by_n: dict[int, list[str]] = {}
+    for s in m2:
+        by_n.setdefault(_parse(s)[1], []).append(s)
+    colors = plt.cm.viridis(np.linspace(0.15, 0.85, max(len(by_n), 1)))
+    for ax, key, label in (
+        (axes[0], "success_rate", "success rate"),
+        (axes[1], "task_return", "task return"),
+    ):
+        m1 = c["settings"]["M1"][key]
+        ax.plot(x, np.asarray(m1["mean"], float), color="k", lw=2, label="M1 (no demos)")
+        ax.fill_between(x, np.asarray(m1["low"], float), np.asarray(m1["high"], float), color="k", alpha=0.15)
+        for color, (n, names) in zip(colors, sorted(by_n.items()), strict=False):
+
+            def arr(k, key=key, names=names):
+                return np.nanmean([np.asarray(c["settings"][s][key][k], float) for s in names], axis=0)
+
+            ax.plot(x, arr("mean"), color=color, lw=1.5, label=f"M2 N={n} ({len(names)} demos)")
+            ax.fill_between(x, arr("low"), arr("high"), color=color, alpha=0.12)
+        ax.set_xlabel("env steps per agent")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(
+        f"{results['preset']} on {results['device']}: mean over seeds, 95% bootstrap band "
+        "(M2 bands: mean over demos of per-demo bands)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _summaries(results: dict, crit: str = "success"):
+    return results["analysis"]["settings"].get(crit, {})
+
+
+def plot_per_demo(results: dict, path: str, crit: str = "success") -> str | None:
+    per = _summaries(results, crit)
+    m2 = {s: e for s, e in per.items() if _parse(s)}
+    if not m2:
+        return None
+    unit = results["analysis"]["unit"]
+    ns = sorted({_parse(s)[1] for s in m2})
+    demos = sorted({_parse(s)[0] for s in m2})
+    fig, ax = plt.subplots(figsize=(max(6, len(demos) * 0.8), 4))
+    width = 0.8 / len(ns)
+    for j, n in enumerate(ns):
+        xs, ys, lo, hi = [], [], [], []
+        for i, d in enumerate(demos):
+            e = m2.get(f"M2 d{d} N{n}")
+            if e is None:
+                continue
+            s = e["summary"]
+            xs.append(i + (j - (len(ns) - 1) / 2) * width)
+            ys.append(s["iqm"])
+            lo.append(s["iqm"] - (s["iqm_ci"][0] if s["iqm_ci"][0] is not None else s["iqm"]))
+            hi.append((s["iqm_ci"][1] if s["iqm_ci"][1] is not None else s["iqm"]) - s["iqm"])
+        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", capsize=3, label=f"N={n}")
+    m1 = per["M1"]["summary"]
+    ax.axhline(m1["iqm"], color="k", lw=1.5, label="M1 IQM")
+    if m1["iqm_ci"][0] is not None:
+        ax.axhspan(m1["iqm_ci"][0], m1["iqm_ci"][1], color="k", alpha=0.1)
+    ax.set_xticks(range(len(demos)), [f"d{d}" for d in demos])
+    ax.set_xlabel("demonstration")
+    ax.set_ylabel(f"time to '{crit}' ({unit}, IQM, 95% CI; censored at budget)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_speedup_vs_n(results: dict, path: str, crit: str = "success") -> str | None:
+    per = {s: e for s, e in _summaries(results, crit).items() if _parse(s)}
+    if not per:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    demos = sorted({_parse(s)[0] for s in per})
+    for d in demos:
+        rows = sorted((_parse(s)[1], e["speedup_iqm"]) for s, e in per.items() if _parse(s)[0] == d)
+        n = [r[0] for r in rows]
+        ratio = [r[1]["ratio"] for r in rows]
+        ax.plot(n, ratio, marker="o", lw=1, alpha=0.7, label=f"d{d}")
+    # The mean over demos with the intervals' mean as a rough band.
+    ns = sorted({_parse(s)[1] for s in per})
+    mean = [np.mean([e["speedup_iqm"]["ratio"] for s, e in per.items() if _parse(s)[1] == n]) for n in ns]
+    ax.plot(ns, mean, color="k", lw=2.5, label="mean over demos")
+    ax.axhline(1.0, color="r", ls="--", lw=1)
+    ax.set_xlabel("N (updates with demonstrations)")
+    ax.set_ylabel("speed-up over M1 (IQM ratio)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_all(results: dict, out_dir: str, name: str) -> list[str]:
+    paths = [plot_curves(results, os.path.join(out_dir, f"convergence_{name}_curves.png"))]
+    for fn, suffix in ((plot_per_demo, "per_demo"), (plot_speedup_vs_n, "speedup_vs_n")):
+        p = fn(results, os.path.join(out_dir, f"convergence_{name}_{suffix}.png"))
+        if p:
+            paths.append(p)
+    return paths
