@@ -1,0 +1,700 @@
+"""The seed paper's own stack as a peer: the window task in PyBullet, trained by Stable-Baselines3 PPO on a CPU.
+
+The seed paper built its construction site in PyBullet and trained PPO on a CPU. This module rebuilds that
+stack around winjax's task definition (``winjax/env/config.py``, ``winjax/env/core.py``), so a convergence
+benchmark can set the two side by side on the same machine:
+
+  * `PyBulletWindowEnv`: a ``gymnasium.Env`` (PyBullet DIRECT mode) with pybullet_data's KUKA iiwa, the
+    window box, the (visual) target and a ground plane; winjax's start noise, 21-number state, joint-target
+    actions, automatic pickup, installation, collision and step rewards, optional potential-based shaping.
+  * `measure_env_rate`: env steps/s under random actions (one env, resets included).
+  * `train`: SB3 PPO with a deterministic-policy eval on fixed start states every ``eval_every_steps``,
+    stopping at a time budget or a success threshold held for ``patience`` evals.
+
+Usage (needs the ``peers`` extra: ``pip install -e .[peers]``, a CPU torch first)::
+
+  python benchmarks/peer_pybullet.py --budget-s 600 --eval-every 10000 \\
+      --out benchmarks/results/peer_pybullet_sb3_cpu_2core.json
+
+The module imports neither JAX nor winjax: winjax's numbers are copied below and a test checks them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+import pybullet_data
+
+# --- winjax's task numbers (winjax/scene/config.py, winjax/env/config.py); tests check they agree ----------
+IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
+IIWA_VELOCITY_LIMITS = (1.483529, 1.483529, 1.745329, 1.308996, 2.268928, 2.356194, 2.356194)
+IIWA_TORQUE_LIMITS = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+START_QPOS = (0.0, 0.0, 0.0, 1.57, 0.0, -1.57, 0.0)
+WINDOW_SIZE = (0.6, 0.5, 0.04)
+WINDOW_MASS = 8.0
+WINDOW_POS = (-0.52, 0.0, 0.02)
+TARGET_POS = (-0.88, 0.0, 0.52)
+TARGET_QUAT = (0.0, 0.70710678, 0.0, 0.70710678)  # w, x, y, z
+PHYSICS_DT = 1.0 / 240.0
+CONTROL_DT = 1.0 / 60.0
+SUBSTEPS = 4
+TOOL_LENGTH = 0.10  # flange to the (virtual) suction-plate face
+FLANGE_Z = 0.045  # link 7's frame to its flange face
+PICKUP_THRESHOLD = 0.10
+INSTALL_POS_TOL = 0.05
+INSTALL_ROT_TOL = math.radians(15.0)
+PICKUP_REWARD, INSTALL_REWARD, COLLISION_REWARD = 1.0, 2.0, -1.0
+STEP_PENALTY = -1.0 / 3000.0
+WINDOW_XY_RANGE, WINDOW_YAW_RANGE = 0.025, 0.05
+TARGET_XYZ_RANGE, TARGET_YAW_RANGE = 0.02, 0.05
+JOINT_NOISE = 0.02
+SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_ee = w_target = 1 [reward per metre]
+
+EE_LINK = 6  # pybullet index of lbr_iiwa_link_7 (the flange link)
+ARM_LINKS = tuple(range(-1, 7))  # base (-1) and links 1-7: the bodies a collision counts (the tool has none)
+EVAL_SEED_BASE = 1_000_000  # eval episode i starts from reset(seed=EVAL_SEED_BASE + i), whatever the run seed
+
+
+# --- quaternions (w, x, y, z), as winjax/env/geometry.py ---------------------------------------------------
+def quat_mul(a, b) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
+
+
+def quat_conj(q) -> np.ndarray:
+    return np.asarray(q, float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _cross(a, b) -> tuple:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def quat_rotate(q, v) -> np.ndarray:
+    """Rotates the 3-vector ``v`` by the unit quaternion ``q`` (plain floats: np.cross is slow on 3-vectors)."""
+    w, u = float(q[0]), (float(q[1]), float(q[2]), float(q[3]))
+    t = [2.0 * c for c in _cross(u, v)]
+    ut = _cross(u, t)
+    return np.array([v[i] + w * t[i] + ut[i] for i in range(3)])
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def panel_angle(q_window, q_target) -> float:
+    """Rotation angle between two box poses up to the box's half-turn symmetry (winjax's ``panel_angle``)."""
+    rel = quat_mul(quat_conj(q_target), q_window)
+    rel = rel / np.linalg.norm(rel)
+    return float(2.0 * math.acos(min(1.0, float(np.max(np.abs(rel))))))
+
+
+def _xyzw(q) -> list:
+    return [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
+
+
+def _wxyz(q) -> np.ndarray:
+    return np.array([q[3], q[0], q[1], q[2]], float)
+
+
+class PyBulletWindowEnv(gym.Env):
+    """The window pickup-and-installation task in PyBullet (DIRECT mode), one env per instance.
+
+    Observation: f32[21] = 7 joint angles, window position and quaternion (w, x, y, z), target position and
+    quaternion (w, x, y, z): the paper's state, in winjax's "paper" layout.
+    Action: f32[7] in [-1, 1]: the change of each joint's position target, in units of its speed limit
+    times the control period (1/60 s). Joints are position-controlled (POSITION_CONTROL, force capped at
+    the iiwa's torque limits); each control step is 4 physics steps of 1/240 s.
+
+    Rewards (winjax's, the paper's section 4.1): +1 once, when the tool face comes within 0.10 m of the
+    window's grasp point (its top-face centre; a JOINT_FIXED constraint then attaches the window to the
+    tool); +2 and termination when the grasped window's centre is within 0.05 m of the target's and its
+    orientation within 15 deg (up to the panel's symmetry); -1 and termination when an arm link touches the
+    window; -1/3000 on every other step. ``shaped`` adds phi(s') - phi(s), phi = -|tool - grasp point|
+    (before pickup) - |window - target| (winjax's ``EnvConfig.shaped()``; like winjax, the first step of an
+    episode has no previous potential and gets no shaping term). Episodes are truncated at ``max_steps``.
+
+    ``info``: ``installed``, ``grasped``, ``collided`` (sticky over the episode), ``picked`` (this step),
+    ``task_reward`` (the unshaped paper reward of this step), ``grasp_dist``, ``pos_err``, ``rot_err``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        max_steps: int = 200,
+        shaped: bool = True,
+        *,
+        window_xy_range: float = WINDOW_XY_RANGE,
+        window_yaw_range: float = WINDOW_YAW_RANGE,
+        target_xyz_range: float = TARGET_XYZ_RANGE,
+        target_yaw_range: float = TARGET_YAW_RANGE,
+        joint_noise: float = JOINT_NOISE,
+        position_gain: float = 0.3,
+        velocity_gain: float = 1.0,
+        weld_max_force: float = 2000.0,
+        collision_margin: float = 0.0,
+    ):
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        self.max_steps = int(max_steps)
+        self.shaped = bool(shaped)
+        self.w_ee = SHAPING_WEIGHT if shaped else 0.0
+        self.w_target = SHAPING_WEIGHT if shaped else 0.0
+        self.noise = dict(
+            window_xy=window_xy_range,
+            window_yaw=window_yaw_range,
+            target_xyz=target_xyz_range,
+            target_yaw=target_yaw_range,
+            joint=joint_noise,
+        )
+        self.position_gain, self.velocity_gain = float(position_gain), float(velocity_gain)
+        self.weld_max_force = float(weld_max_force)
+        self.collision_margin = float(collision_margin)
+        self.joint_limits = np.array(IIWA_JOINT_LIMITS)
+        self.max_delta = np.array(IIWA_VELOCITY_LIMITS) * CONTROL_DT
+        self.window_half = np.array(WINDOW_SIZE) / 2
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (21,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
+
+        self.client = pb.connect(pb.DIRECT)
+        c = self.client
+        pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        pb.setTimeStep(PHYSICS_DT, physicsClientId=c)
+        self.plane = pb.loadURDF("plane.urdf", physicsClientId=c)
+        self.arm = pb.loadURDF("kuka_iiwa/model.urdf", [0, 0, 0], useFixedBase=True, physicsClientId=c)
+        self.joints = list(range(7))
+        half = self.window_half.tolist()
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.2, 0.4, 1.0, 0.5], physicsClientId=c
+        )
+        self.window = pb.createMultiBody(WINDOW_MASS, col, vis, list(WINDOW_POS), physicsClientId=c)
+        tvis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.1, 0.9, 0.2, 0.4], physicsClientId=c
+        )
+        self.target = pb.createMultiBody(
+            0.0, -1, tvis, list(TARGET_POS), _xyzw(TARGET_QUAT), physicsClientId=c
+        )
+        # Constraint frames are given in the link's inertial frame: link 7's COM sits 2 cm up its axis, unrotated.
+        self.ee_com = np.array(pb.getDynamicsInfo(self.arm, EE_LINK, physicsClientId=c)[3])
+        self.weld = None
+        self.ctrl = np.array(START_QPOS)
+        self._task = self._fresh_task()
+
+    # -- helpers ---------------------------------------------------------------------------------------------
+    @staticmethod
+    def _fresh_task() -> dict:
+        return dict(
+            grasped=False, installed=False, collided=False, potential=0.0, has_potential=False, steps=0
+        )
+
+    def _tool(self):
+        """World position and orientation (wxyz) of the tool face: link 7's frame + 0.145 m along its z."""
+        st = pb.getLinkState(self.arm, EE_LINK, computeForwardKinematics=True, physicsClientId=self.client)
+        q = _wxyz(st[5])
+        return np.array(st[4]) + quat_rotate(q, np.array([0.0, 0.0, FLANGE_Z + TOOL_LENGTH])), q
+
+    def _window_pose(self):
+        pos, orn = pb.getBasePositionAndOrientation(self.window, physicsClientId=self.client)
+        return np.array(pos), _wxyz(orn)
+
+    def grasp_point(self) -> np.ndarray:
+        """The window's top-face centre (its local +z face), world frame."""
+        wpos, wquat = self._window_pose()
+        return wpos + quat_rotate(wquat, np.array([0.0, 0.0, self.window_half[2]]))
+
+    def tool_position(self) -> np.ndarray:
+        return self._tool()[0]
+
+    def joint_positions(self) -> np.ndarray:
+        states = pb.getJointStates(self.arm, self.joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def _observe(self) -> np.ndarray:
+        wpos, wquat = self._window_pose()
+        tpos, torn = pb.getBasePositionAndOrientation(self.target, physicsClientId=self.client)
+        return np.concatenate([self.joint_positions(), wpos, wquat, tpos, _wxyz(torn)]).astype(np.float32)
+
+    def _arm_touches_window(self) -> bool:
+        pts = pb.getContactPoints(bodyA=self.arm, bodyB=self.window, physicsClientId=self.client)
+        return any(pt[3] in ARM_LINKS and pt[8] < self.collision_margin for pt in pts)
+
+    def _attach(self, tool_quat, wquat) -> None:
+        """Welds the window's grasp point to the tool face, its normal against the tool axis.
+
+        As winjax's two welds: the window's x along the tool's x or against it (a half turn about x or y),
+        whichever is nearer the window's pose now, so the snap is at most 90 deg.
+        """
+        rel = quat_mul(quat_conj(tool_quat), wquat)
+        along = abs(rel[1]) >= abs(rel[2])
+        orn = [1.0, 0.0, 0.0, 0.0] if along else [0.0, 1.0, 0.0, 0.0]  # xyzw: half turn about x / about y
+        frame = np.array([0.0, 0.0, FLANGE_Z + TOOL_LENGTH + self.window_half[2]]) - self.ee_com
+        self.weld = pb.createConstraint(
+            self.arm,
+            EE_LINK,
+            self.window,
+            -1,
+            pb.JOINT_FIXED,
+            [0, 0, 0],
+            frame.tolist(),
+            [0, 0, 0],
+            parentFrameOrientation=orn,
+            physicsClientId=self.client,
+        )
+        pb.changeConstraint(self.weld, maxForce=self.weld_max_force, physicsClientId=self.client)
+
+    def _drive(self) -> None:
+        pb.setJointMotorControlArray(
+            self.arm,
+            self.joints,
+            pb.POSITION_CONTROL,
+            targetPositions=self.ctrl.tolist(),
+            forces=list(IIWA_TORQUE_LIMITS),
+            positionGains=[self.position_gain] * 7,
+            velocityGains=[self.velocity_gain] * 7,
+            physicsClientId=self.client,
+        )
+
+    # -- gymnasium API ---------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """A random start as winjax's ``draw_start``: joints, window xy/yaw and target xyz/yaw jittered.
+
+        ``options={"qpos": 7 angles}`` overrides the (noisy) start joint angles.
+        """
+        super().reset(seed=seed)
+        rng, n, c = self.np_random, self.noise, self.client
+        u = lambda r, size=None: rng.uniform(-r, r, size)  # noqa: E731
+        q = np.clip(np.array(START_QPOS) + u(n["joint"], 7), -self.joint_limits, self.joint_limits)
+        wpos = np.array(WINDOW_POS) + np.array([*u(n["window_xy"], 2), 0.0])
+        wquat = yaw_quat(u(n["window_yaw"]))
+        tpos = np.array(TARGET_POS) + u(n["target_xyz"], 3)
+        tquat = quat_mul(yaw_quat(u(n["target_yaw"])), np.array(TARGET_QUAT) / np.linalg.norm(TARGET_QUAT))
+        if options and options.get("qpos") is not None:
+            q = np.asarray(options["qpos"], float)
+        if self.weld is not None:
+            pb.removeConstraint(self.weld, physicsClientId=c)
+            self.weld = None
+        for j in self.joints:
+            pb.resetJointState(self.arm, j, float(q[j]), 0.0, physicsClientId=c)
+        self.ctrl = q.copy()
+        self._drive()
+        pb.resetBasePositionAndOrientation(self.window, wpos.tolist(), _xyzw(wquat), physicsClientId=c)
+        pb.resetBaseVelocity(self.window, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.target, tpos.tolist(), _xyzw(tquat), physicsClientId=c)
+        self._task = self._fresh_task()
+        return self._observe(), {"installed": False, "grasped": False, "collided": False}
+
+    def step(self, action):
+        t = self._task
+        a = np.clip(np.nan_to_num(np.asarray(action, float)), -1.0, 1.0)
+        self.ctrl = np.clip(self.ctrl + a * self.max_delta, -self.joint_limits, self.joint_limits)
+        self._drive()
+        for _ in range(SUBSTEPS):
+            pb.stepSimulation(physicsClientId=self.client)
+
+        tool, tool_quat = self._tool()
+        wpos, wquat = self._window_pose()
+        tpos, torn = pb.getBasePositionAndOrientation(self.target, physicsClientId=self.client)
+        grasp_dist = float(np.linalg.norm(tool - self.grasp_point()))
+        pos_err = float(np.linalg.norm(wpos - np.array(tpos)))
+        rot_err = panel_angle(wquat, _wxyz(torn))
+        collided = self._arm_touches_window()
+        grasped = t["grasped"]
+        picked = (not grasped) and grasp_dist < PICKUP_THRESHOLD
+        installed = grasped and pos_err < INSTALL_POS_TOL and rot_err < INSTALL_ROT_TOL
+        task_reward = PICKUP_REWARD * picked + INSTALL_REWARD * installed + COLLISION_REWARD * collided
+        if not (picked or installed or collided):
+            task_reward = STEP_PENALTY
+        held = grasped or picked
+        potential = -(self.w_ee * (0.0 if held else grasp_dist) + self.w_target * pos_err)
+        reward = task_reward + (potential - t["potential"] if t["has_potential"] else 0.0)
+        terminated = installed or collided
+        steps = t["steps"] + 1
+        truncated = steps >= self.max_steps and not terminated
+        if picked:  # the weld acts from the next control step on, as winjax's
+            self._attach(tool_quat, wquat)
+        t.update(
+            grasped=held,
+            installed=t["installed"] or installed,
+            collided=t["collided"] or collided,
+            potential=potential,
+            has_potential=True,
+            steps=steps,
+        )
+        info = {
+            "installed": t["installed"],
+            "grasped": t["grasped"],
+            "collided": t["collided"],
+            "picked": picked,
+            "task_reward": float(task_reward),
+            "grasp_dist": grasp_dist,
+            "pos_err": pos_err,
+            "rot_err": rot_err,
+        }
+        return self._observe(), float(reward), bool(terminated), bool(truncated), info
+
+    def close(self):
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+
+# --- measurement ---------------------------------------------------------------------------------------------
+def measure_env_rate(seconds: float = 10.0, seed: int = 0, **env_kwargs) -> float:
+    """Env (control) steps per second of one `PyBulletWindowEnv` under uniform random actions, resets included."""
+    env = PyBulletWindowEnv(**env_kwargs)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        _, _, term, trunc, _ = env.step(rng.uniform(-1.0, 1.0, 7))
+        steps += 1
+        if term or trunc:
+            env.reset()
+        if steps % 64 == 0 and time.perf_counter() - t0 >= seconds:
+            break
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def evaluate(policy_fn, env: PyBulletWindowEnv, episodes: int, seed_base: int = EVAL_SEED_BASE) -> dict:
+    """Runs ``policy_fn(obs) -> action`` from the fixed starts ``reset(seed=seed_base + i)``, i < episodes."""
+    rows = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed_base + i)
+        ret = task_ret = 0.0
+        length, done, info = 0, False, {}
+        while not done:
+            obs, r, term, trunc, info = env.step(policy_fn(obs))
+            ret += r
+            task_ret += info["task_reward"]
+            length += 1
+            done = term or trunc
+        rows.append((info["installed"], info["grasped"], info["collided"], ret, task_ret, length))
+    a = np.array(rows, float)
+    return dict(
+        success_rate=float(a[:, 0].mean()),
+        pickup_rate=float(a[:, 1].mean()),
+        collision_rate=float(a[:, 2].mean()),
+        mean_return=float(a[:, 3].mean()),
+        mean_task_return=float(a[:, 4].mean()),
+        mean_length=float(a[:, 5].mean()),
+    )
+
+
+def versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for pkg in ("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def device_info(note: str | None = None) -> dict:
+    n = os.cpu_count()
+    return {
+        "device": f"{n}-core CPU",
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": n,
+        "platform": platform.platform(),
+        "host": platform.node(),
+        "note": note,
+    }
+
+
+SB3_DEFAULTS = dict(
+    # The batch shape of winjax's quick preset: 2048 rows per update, 4 minibatches (512), 4 epochs.
+    n_steps_total=2048,
+    batch_size=512,
+    n_epochs=4,
+    learning_rate=1e-3,
+    gamma=0.98,
+    gae_lambda=0.95,
+    clip_range=0.2,
+    ent_coef=0.0,
+    vf_coef=0.5,
+    max_grad_norm=0.5,
+    log_std_init=-0.5,
+)
+
+
+def train(
+    budget_s: float,
+    seed: int = 0,
+    eval_every_steps: int = 10_000,
+    eval_episodes: int = 16,
+    success_threshold: float = 0.9,
+    patience: int = 3,
+    n_envs: int = 1,
+    *,
+    max_steps: int = 200,
+    shaped: bool = True,
+    normalize_obs: bool = True,
+    threads: int = 1,
+    env_rate_s: float = 0.0,
+    note: str | None = None,
+    verbose: bool = True,
+    **sb3_overrides,
+) -> dict:
+    """Trains SB3 PPO on `PyBulletWindowEnv` until ``budget_s`` seconds of training or the threshold.
+
+    The training clock counts rollouts and updates, not evals. An eval (deterministic policy, the same
+    ``eval_episodes`` starts every time) runs before training and after every ``eval_every_steps`` env steps;
+    the run stops once ``success_rate >= success_threshold`` on ``patience`` consecutive evals
+    (``time_to_threshold_s``: the training clock at the last of them) or when the clock passes ``budget_s``
+    (checked every env step; the run is then censored at the budget). ``sb3_overrides``: keys of
+    ``SB3_DEFAULTS``. ``env_rate_s`` > 0 measures `measure_env_rate` first for that long.
+
+    ``threads``: torch's intra-op threads. One env feeds the (64, 64) MLPs one row at a time, and on the
+    2-core CPU one thread trained 1.3-2.2x faster than two (475 and 680 vs 354 and 309 steps/s, alternating
+    in one process while other jobs loaded the machine): two threads only add synchronisation.
+    """
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    unknown = set(sb3_overrides) - set(SB3_DEFAULTS)
+    if unknown:
+        raise TypeError(f"unknown SB3 settings {sorted(unknown)}; allowed: {sorted(SB3_DEFAULTS)}")
+    hp = dict(SB3_DEFAULTS, **sb3_overrides)
+    n_steps = hp["n_steps_total"] // n_envs
+    if n_steps * n_envs % hp["batch_size"]:
+        raise ValueError(f"batch_size {hp['batch_size']} must divide n_steps * n_envs = {n_steps * n_envs}")
+    torch.set_num_threads(threads)
+    env_kwargs = dict(max_steps=max_steps, shaped=shaped)
+    env_rate = measure_env_rate(env_rate_s, seed=seed, **env_kwargs) if env_rate_s > 0 else None
+    load0 = os.getloadavg()
+
+    venv = make_vec_env(
+        PyBulletWindowEnv, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=DummyVecEnv
+    )
+    venv = VecNormalize(venv, norm_obs=normalize_obs, norm_reward=False, clip_obs=10.0, gamma=hp["gamma"])
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=hp["batch_size"],
+        n_epochs=hp["n_epochs"],
+        learning_rate=hp["learning_rate"],
+        gamma=hp["gamma"],
+        gae_lambda=hp["gae_lambda"],
+        clip_range=hp["clip_range"],
+        ent_coef=hp["ent_coef"],
+        vf_coef=hp["vf_coef"],
+        max_grad_norm=hp["max_grad_norm"],
+        policy_kwargs=dict(
+            net_arch=dict(pi=[64, 64], vf=[64, 64]),
+            activation_fn=torch.nn.Tanh,
+            log_std_init=hp["log_std_init"],
+        ),
+        device="cpu",
+        seed=seed,
+        verbose=0,
+    )
+    eval_env = PyBulletWindowEnv(**env_kwargs)
+
+    def policy_fn(obs):
+        o = venv.normalize_obs(obs[None]) if normalize_obs else obs[None]
+        return model.predict(o, deterministic=True)[0][0]
+
+    evals: list[dict] = []
+    clock = {"train_s": 0.0, "eval_s": 0.0, "streak": 0, "reason": None, "hit": None}
+
+    def run_eval(env_steps: int) -> None:
+        t0 = time.perf_counter()
+        row = evaluate(policy_fn, eval_env, eval_episodes)
+        dt = time.perf_counter() - t0
+        clock["eval_s"] += dt
+        row = dict(env_steps=int(env_steps), wall_s=round(clock["train_s"], 3), eval_s=round(dt, 3), **row)
+        evals.append(row)
+        clock["streak"] = clock["streak"] + 1 if row["success_rate"] >= success_threshold else 0
+        if clock["streak"] >= patience and clock["hit"] is None:
+            clock["hit"] = row
+        if verbose:
+            print(
+                f"  {env_steps:>9,d} steps {row['wall_s']:7.1f} s  success {row['success_rate']:.2f}  "
+                f"pickup {row['pickup_rate']:.2f}  collision {row['collision_rate']:.2f}  "
+                f"return {row['mean_return']:+.3f}  task {row['mean_task_return']:+.3f}",
+                flush=True,
+            )
+
+    class Driver(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.next_eval = eval_every_steps
+            self.t0 = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            now = time.perf_counter()
+            clock["train_s"] += now - self.t0
+            self.t0 = now
+            if self.num_timesteps >= self.next_eval:
+                run_eval(self.num_timesteps)
+                self.next_eval += eval_every_steps
+                self.t0 = time.perf_counter()
+                if clock["hit"] is not None:
+                    clock["reason"] = "threshold"
+                    return False
+            if clock["train_s"] >= budget_s:
+                clock["reason"] = "budget"
+                return False
+            return True
+
+        def _on_rollout_start(self) -> None:  # the update just done counts as training time
+            now = time.perf_counter()
+            clock["train_s"] += now - self.t0
+            self.t0 = now
+
+    t_start = time.perf_counter()
+    run_eval(0)
+    model.learn(total_timesteps=10**12, callback=Driver(), progress_bar=False)
+    total_wall = time.perf_counter() - t_start
+    env_steps = int(model.num_timesteps)
+    hit = clock["hit"]
+    result = dict(
+        benchmark="peer_pybullet_sb3",
+        date=time.strftime("%Y-%m-%d %H:%M:%S"),
+        config=dict(
+            budget_s=budget_s,
+            seed=seed,
+            eval_every_steps=eval_every_steps,
+            eval_episodes=eval_episodes,
+            eval_seeds=f"reset(seed={EVAL_SEED_BASE} + i), i < {eval_episodes}",
+            success_threshold=success_threshold,
+            patience=patience,
+            n_envs=n_envs,
+            vec_env="DummyVecEnv (one process)",
+            env=dict(
+                max_steps=max_steps,
+                shaped=shaped,
+                observation="paper (21)",
+                physics_dt=PHYSICS_DT,
+                substeps=SUBSTEPS,
+                position_gain=eval_env.position_gain,
+                velocity_gain=eval_env.velocity_gain,
+            ),
+            sb3=dict(
+                hp,
+                n_steps=n_steps,
+                policy="MlpPolicy, pi/vf (64, 64) tanh, separate",
+                normalize_obs=normalize_obs,
+                torch_threads=threads,
+                device="cpu",
+            ),
+        ),
+        versions=versions(),
+        device=device_info(note),
+        loadavg_start=load0,
+        loadavg_end=os.getloadavg(),
+        env_steps_per_s_random=env_rate,
+        train_steps_per_s=env_steps / clock["train_s"] if clock["train_s"] > 0 else None,
+        evals=evals,
+        stop_reason=clock["reason"],
+        time_to_threshold_s=None if hit is None else hit["wall_s"],
+        steps_to_threshold=None if hit is None else hit["env_steps"],
+        censored_at_budget_s=None if hit is not None else budget_s,
+        env_steps=env_steps,
+        wall_s=clock["train_s"],
+        eval_wall_s=clock["eval_s"],
+        total_wall_s=total_wall,
+    )
+    eval_env.close()
+    venv.close()
+    return result
+
+
+def save_json(path: str, result: dict) -> None:
+    """Writes ``result`` atomically (a temporary file in the same folder, then ``os.replace``)."""
+    path = os.path.abspath(path)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(result, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--budget-s", type=float, default=600.0, help="training seconds (evals excluded)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-every", type=int, default=10_000, help="env steps between evals")
+    ap.add_argument("--eval-episodes", type=int, default=16)
+    ap.add_argument("--threshold", type=float, default=0.9, help="success rate that stops the run")
+    ap.add_argument("--patience", type=int, default=3, help="consecutive evals at the threshold")
+    ap.add_argument("--max-steps", type=int, default=200, help="episode truncation")
+    ap.add_argument("--n-envs", type=int, default=1, help="envs in one DummyVecEnv")
+    ap.add_argument("--unshaped", action="store_true", help="the paper's sparse rewards only")
+    ap.add_argument(
+        "--env-rate-s", type=float, default=10.0, help="seconds of the random-action rate (0: skip)"
+    )
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (1 beat 2 on the 2-core CPU)")
+    ap.add_argument("--note", default=None, help="stored with the device, e.g. 'shared CPU'")
+    ap.add_argument("--out", default=None, help="JSON file to write")
+    args = ap.parse_args(argv)
+
+    res = train(
+        args.budget_s,
+        args.seed,
+        args.eval_every,
+        args.eval_episodes,
+        args.threshold,
+        args.patience,
+        args.n_envs,
+        max_steps=args.max_steps,
+        shaped=not args.unshaped,
+        threads=args.threads,
+        env_rate_s=args.env_rate_s,
+        note=args.note,
+    )
+    last = res["evals"][-1]
+    rate = res["env_steps_per_s_random"]
+    print(f"PyBullet + SB3 PPO peer on {res['device']['device']} ({res['device']['processor']})")
+    if rate is not None:
+        print(f"  random-action env rate: {rate:,.0f} steps/s")
+    print(
+        f"  training: {res['env_steps']:,d} env steps in {res['wall_s']:.0f} s = {res['train_steps_per_s']:,.0f} "
+        f"steps/s (evals {res['eval_wall_s']:.0f} s more)"
+    )
+    print(
+        f"  last eval: success {last['success_rate']:.2f}, pickup {last['pickup_rate']:.2f}, "
+        f"collision {last['collision_rate']:.2f}, task return {last['mean_task_return']:+.3f}"
+    )
+    if res["time_to_threshold_s"] is not None:
+        print(
+            f"  time to threshold: {res['time_to_threshold_s']:.0f} s ({res['steps_to_threshold']:,d} steps)"
+        )
+    else:
+        print(f"  threshold not reached: censored at the budget ({args.budget_s:.0f} s)")
+    if args.out:
+        save_json(args.out, res)
+        print(f"  wrote {args.out}")
+    return res
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
