@@ -193,16 +193,46 @@ def main(argv=None):
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--no-brax", action="store_true", help="skip brax's PPO")
     p.add_argument("--no-rollout", action="store_true", help="skip rollout alone")
-    p.add_argument("--out", default=None, help="JSON results path")
+    p.add_argument("--contacts-per-env", type=int, default=24, help="MJX Warp contact buffer per env")
+    p.add_argument("--out", default=None, help="JSON results path (rewritten after every row)")
     args = p.parse_args(argv)
 
     from winjax.env import EnvConfig, make_env
     from winjax.ppo import HParams, PPOConfig
 
-    env = make_env(EnvConfig(backend=args.backend, mjx_impl=args.impl, max_steps=args.max_steps))
+    def make(n):
+        # Warp sizes its contact buffer for the whole batch (see EnvConfig.warp_naconmax).
+        naconmax = args.contacts_per_env * n if args.impl == "warp" else None
+        return make_env(
+            EnvConfig(
+                backend=args.backend, mjx_impl=args.impl, max_steps=args.max_steps, warp_naconmax=naconmax
+            )
+        )
+
+    def summary(rows):
+        return {
+            "benchmark": "train_throughput",
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+            "device": device_info(),
+            "versions": versions(),
+            "config": {
+                "backend": env.backend,
+                "impl": args.impl,
+                "substeps": env.physics.substeps,
+                "max_steps": args.max_steps,
+                "updates_per_call": args.updates_per_call,
+                "reps": args.reps,
+                "ppo": {k: v for k, v in dataclasses.asdict(config).items() if k != "num_envs"},
+                "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            },
+            "rows": rows,
+        }
+
     hp = HParams.create()
     rows = []
+    env = make(args.num_envs[0])
     for n in args.num_envs:
+        env = make(n) if args.impl == "warp" else env
         config = PPOConfig(
             num_envs=n,
             unroll_length=args.unroll,
@@ -240,27 +270,11 @@ def main(argv=None):
         if w["peak_bytes"]:
             line += f"  peak {w['peak_bytes'] / 2**30:.2f} GiB"
         print(line, flush=True)
+        result = summary(rows)
+        if args.out:
+            save_result(args.out, result)
 
-    result = {
-        "benchmark": "train_throughput",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "device": device_info(),
-        "versions": versions(),
-        "config": {
-            "backend": env.backend,
-            "impl": args.impl,
-            "substeps": env.physics.substeps,
-            "max_steps": args.max_steps,
-            "updates_per_call": args.updates_per_call,
-            "reps": args.reps,
-            "ppo": {k: v for k, v in dataclasses.asdict(config).items() if k != "num_envs"},
-            "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        },
-        "rows": rows,
-    }
-    if args.out:
-        save_result(args.out, result)
-    return result
+    return summary(rows)
 
 
 if __name__ == "__main__":

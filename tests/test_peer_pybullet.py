@@ -1,4 +1,4 @@
-"""The PyBullet peer (benchmarks/peer_pybullet.py): its task matches winjax's. Needs the ``peers`` extra."""
+"""The PyBullet peer (winjax/bench/pybullet_peer.py): its task matches winjax's. Needs the ``peers`` extra."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("pybullet")
 pytest.importorskip("gymnasium")
 
-_PATH = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "peer_pybullet.py")
+_PATH = os.path.join(os.path.dirname(__file__), "..", "winjax", "bench", "pybullet_peer.py")
 
 
 def _load():

@@ -220,14 +220,14 @@ def _paper() -> ConvergencePreset:
         "the paper's protocol: M1 and ten M2 agents (one demonstration each, N = 20), 10 seeds each; "
         "seed 0 alone is the paper's one-agent-per-setting run",
         _gpu_env(),
-        _gpu_ppo(128, 300, 256),
+        _gpu_ppo(128, 400, 256),
         _gpu_hp(),
         Criteria(eval_every=10, eval_episodes=32, patience=2),
         seeds=10,
         demos=tuple(range(10)),
         n_values=(20,),
-        budget_updates=300,
-        max_agents=128,
+        budget_updates=400,
+        max_agents=110,
         paper_seed0=True,
     )
 
@@ -237,13 +237,13 @@ def _full() -> ConvergencePreset:
         "full",
         "10 seeds x {M1, ten demonstrations} x N in {1, 5, 10, 20}: 410 agents on one GPU",
         _gpu_env(),
-        _gpu_ppo(128, 300, 256),
+        _gpu_ppo(128, 400, 256),
         _gpu_hp(),
         Criteria(eval_every=10, eval_episodes=32, patience=2),
         seeds=10,
         demos=tuple(range(10)),
         n_values=(1, 5, 10, 20),
-        budget_updates=300,
+        budget_updates=400,
         max_agents=205,
         paper_seed0=True,
     )
@@ -364,12 +364,28 @@ def _pad(items: list, size: int) -> tuple[list, int]:
     return items + [items[-1]] * (size - len(items)), len(items)
 
 
+WARP_CONTACTS_PER_ENV = 24
+
+
+def warp_sized(p: ConvergencePreset) -> EnvConfig:
+    """The preset's env, with MJX Warp's contact buffer sized for the largest batch one program steps.
+
+    Warp allocates contacts for all worlds of a call together (`EnvConfig.warp_naconmax`): a group
+    steps ``max_agents * num_envs`` worlds in training and ``max_agents * eval_episodes`` in evals.
+    """
+    e = p.env
+    if e.backend != "mjx" or e.mjx_impl != "warp" or e.warp_naconmax is not None:
+        return e
+    worlds = min(p.max_agents, p.agents) * max(p.ppo.num_envs, p.criteria.eval_episodes)
+    return dataclasses.replace(e, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
+
+
 def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=print) -> dict:
     """Trains every agent of the preset; per agent its curves, and per group its clock and compile."""
     from winjax.env import make_env
     from winjax.ppo.driver import ProgramCache
 
-    env = make_env(p.env)
+    env = make_env(warp_sized(p))
     programs = ProgramCache()
     settings = p.settings()
     demos = load_demos(p, env)
@@ -609,6 +625,12 @@ def run_pybullet(p: ConvergencePreset, log=print) -> dict:
         patience=c.patience,
         max_steps=p.env.max_steps,
     )
+    res["time_to_success"] = (
+        None
+        if res.get("time_to_threshold_s") is None
+        else {"env_steps": res["steps_to_threshold"], "wall_s": res["time_to_threshold_s"]}
+    )
+    res["env_steps_per_s"] = res.get("train_steps_per_s")
     log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
     return res
 
@@ -690,10 +712,9 @@ def report(p: ConvergencePreset, results: dict) -> str:
             if "skipped" in r:
                 lines.append(f"{peer}: skipped: {r['skipped']}")
             else:
-                lines.append(
-                    f"{peer}: {r.get('env_steps_per_s', r.get('train_steps_per_s', math.nan)):,.0f} env steps/s, "
-                    f"time to success {r.get('time_to_success') or r.get('time_to_threshold')}"
-                )
+                rate = r.get("env_steps_per_s") or math.nan
+                when = r.get("time_to_success") or "never (censored at the budget)"
+                lines.append(f"{peer}: {rate:,.0f} env steps/s, time to success: {when}")
     return "\n".join(lines)
 
 

@@ -13,7 +13,7 @@ benchmark can set the two side by side on the same machine:
 
 Usage (needs the ``peers`` extra: ``pip install -e .[peers]``, a CPU torch first)::
 
-  python benchmarks/peer_pybullet.py --budget-s 600 --eval-every 10000 \\
+  python -m winjax.bench.pybullet_peer --budget-s 600 --eval-every 10000 \\
       --out benchmarks/results/peer_pybullet_sb3_cpu_2core.json
 
 The module imports neither JAX nor winjax: winjax's numbers are copied below and a test checks them.
