@@ -7,12 +7,17 @@ from winjax.ppo.config import HParams, PPOConfig, stack_hparams
 from winjax.ppo.demo import (
     LOG_PROB_PAPER,
     STRATEGIES,
+    DemoRows,
     DemoSet,
     DemoSlot,
     DemoStrategy,
+    ResetState,
+    check_strategies,
+    dapg_term,
     demo_set_from_episodes,
     fill_slot,
     sample_slot,
+    sil_terms,
 )
 from winjax.ppo.losses import Batch, Gae, LossStats, compute_gae, normalize_advantage, ppo_loss
 from winjax.ppo.networks import ActionDist, Networks, Params, make_networks
@@ -36,6 +41,7 @@ __all__ = [
     "ActionDist",
     "Batch",
     "Carry",
+    "DemoRows",
     "DemoSet",
     "DemoSlot",
     "DemoStrategy",
@@ -47,11 +53,14 @@ __all__ = [
     "Networks",
     "ObsStats",
     "PPOConfig",
+    "ResetState",
     "Params",
     "TrainResult",
     "Transition",
     "UpdateMetrics",
+    "check_strategies",
     "compute_gae",
+    "dapg_term",
     "demo_set_from_episodes",
     "fill_slot",
     "init_obs_stats",
@@ -64,6 +73,7 @@ __all__ = [
     "ppo_loss",
     "rollout",
     "sample_slot",
+    "sil_terms",
     "stack_hparams",
     "update_obs_stats",
 ]

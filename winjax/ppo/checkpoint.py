@@ -62,8 +62,12 @@ def hparams_to_json(hp: HParams) -> dict:
 def hparams_from_json(d: dict) -> HParams:
     template = HParams.create()
     fields = {}
+    shape = np.shape(d["policy_lr"])
     for f in dataclasses.fields(template):
-        fields[f.name] = jnp.asarray(d[f.name], getattr(template, f.name).dtype)
+        default = getattr(template, f.name)
+        # A field added after the checkpoint was written takes its default (per seed).
+        value = d[f.name] if f.name in d else np.broadcast_to(np.asarray(default), shape)
+        fields[f.name] = jnp.asarray(value, default.dtype)
     return HParams(**fields)
 
 
@@ -164,6 +168,8 @@ class CheckpointStore:
     def save(self, step: int, carry: Carry, eval_keys: jax.Array, meta: dict) -> None:
         """Writes step ``step`` atomically and waits until it is on disk."""
         rest = {"env_state": carry.env_state, "tracker": carry.tracker, "key": carry.key, "eval": eval_keys}
+        if carry.demo_reset is not None:
+            rest["demo_reset"] = carry.demo_reset
         learner, rest = _flat(carry.learner), _flat(rest)
         meta = dict(meta, leaves={"learner": len(learner), "rest": len(rest)})
         self._manager.save(
@@ -196,6 +202,8 @@ class CheckpointStore:
             "key": abstract_carry.key,
             "eval": abstract_eval_keys,
         }
+        if abstract_carry.demo_reset is not None:
+            rest_abstract["demo_reset"] = abstract_carry.demo_reset
         rest_shardings = None
         if shardings is not None:
             rep = shardings.key
@@ -205,6 +213,8 @@ class CheckpointStore:
                 "key": rep,
                 "eval": rep,
             }
+            if abstract_carry.demo_reset is not None:
+                rest_shardings["demo_reset"] = shardings.demo_reset
         learner_target = _abstract_flat(
             abstract_carry.learner, None if shardings is None else shardings.learner
         )
@@ -212,7 +222,13 @@ class CheckpointStore:
         got = self._restore_items(step, learner=learner_target, rest=rest_target)
         learner = _unflat(abstract_carry.learner, got.learner)
         rest = _unflat(rest_abstract, got.rest)
-        carry = Carry(learner=learner, env_state=rest["env_state"], tracker=rest["tracker"], key=rest["key"])
+        carry = Carry(
+            learner=learner,
+            env_state=rest["env_state"],
+            tracker=rest["tracker"],
+            key=rest["key"],
+            demo_reset=rest.get("demo_reset"),
+        )
         return RunState(carry=carry, eval_keys=rest["eval"], meta=got.meta)
 
     def restore_learner(self, abstract_learner: LearnerState, step: int | None = None):

@@ -45,7 +45,20 @@ class PPOConfig:
             agent rows exceeds ``1.5 * target_kl`` (Spinning Up's rule). ``None`` disables it.
         demo_slot: rows of each update's batch reserved for demonstrations (0: no slot). The slot is the
             tail of the env-major batch; it holds agent rows whenever no demo row is active there.
-        demo_strategy: how demo rows get their stored fields (a key of `winjax.ppo.demo.STRATEGIES`).
+        demo_strategy: which demonstration strategies run: a name of `winjax.ppo.demo.STRATEGIES`, several
+            joined by ``+`` (``"recompute+dapg"``) or a tuple of names. At most one *slot* strategy
+            (``paper`` or ``recompute``: how demo rows in the batch get log p, advantages and targets;
+            without one the slot keeps agent rows); any of the *added* ones (``dapg``, ``sil``: loss
+            terms on the demo rows; ``reset``: episodes started from demo states). See
+            `demo_strategies` and `winjax.ppo.demo`.
+        bc_steps: behaviour-cloning warm start: Adam steps on ``-mean log π(a|s)`` over the run's demo
+            before the first update (0: none). Runs only when ``hp.demo_updates > 0``.
+        critic_steps: critic warm start: Adam steps regressing V(s) on the demo's discounted
+            return-to-go before the first update (0: none). Runs only when ``hp.demo_updates > 0``.
+        sil_agent_rows: the ``sil`` term also imitates the agent's own rows whose episode ended in a
+            success (a termination with positive reward) within the unroll.
+        demo_diagnostics: record the per-update diagnostics of demo rows (ratio quantiles, gradient
+            share; one extra forward and backward pass over the batch per update).
         adam_eps: Adam's epsilon.
         obs_clip: normalised observations are clipped to ``[-obs_clip, obs_clip]``.
     """
@@ -64,7 +77,11 @@ class PPOConfig:
     clip_value: bool = False
     target_kl: float | None = None
     demo_slot: int = 0
-    demo_strategy: str = "paper"
+    demo_strategy: str | tuple[str, ...] = "paper"
+    bc_steps: int = 0
+    critic_steps: int = 0
+    sil_agent_rows: bool = False
+    demo_diagnostics: bool = True
     adam_eps: float = 1e-5
     obs_clip: float = 10.0
 
@@ -80,6 +97,10 @@ class PPOConfig:
             raise ValueError(f"policy must be 'gaussian' or 'tanh', got {self.policy!r}")
         if self.activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {self.activation!r}")
+        if self.bc_steps < 0 or self.critic_steps < 0:
+            raise ValueError("bc_steps and critic_steps must be >= 0")
+        if isinstance(self.demo_strategy, list):
+            object.__setattr__(self, "demo_strategy", tuple(self.demo_strategy))
         # Tuples keep the config hashable even when a caller passes lists.
         object.__setattr__(self, "policy_hidden", tuple(self.policy_hidden))
         object.__setattr__(self, "value_hidden", tuple(self.value_hidden))
@@ -88,6 +109,13 @@ class PPOConfig:
     def batch_size(self) -> int:
         """Rows in one update's batch: ``num_envs * unroll_length``."""
         return self.num_envs * self.unroll_length
+
+    @property
+    def demo_strategies(self) -> tuple[str, ...]:
+        """``demo_strategy`` as a tuple of names (``"recompute+dapg"`` -> ``("recompute", "dapg")``)."""
+        spec = self.demo_strategy
+        names = spec.split("+") if isinstance(spec, str) else list(spec)
+        return tuple(n.strip() for n in names if n.strip())
 
     @property
     def minibatch_size(self) -> int:
@@ -154,6 +182,18 @@ class HParams:
         demo_updates: N, the number of first updates whose slot holds demonstrations (0: mode M1).
         demo_fraction: fraction of the demo slot filled with demo rows while active (1: the whole slot).
         demo_index: which demonstration of the `DemoSet` feeds the slot.
+        dapg_lambda0, dapg_lambda1: ``dapg``: the demo log-likelihood term's weight is
+            ``λ0 · λ1^k`` at update k (defaults 0.01 and 0.95: ``lam_0``/``lam_1`` of the hand_dapg
+            configs of mjrl's DAPG).
+        sil_coef: ``sil``: weight of the self-imitation loss.
+        sil_value_coef: ``sil``: β, weight of its value term ``(β/2) E[((G - V)+)^2]`` (0.01 as in
+            junhyukoh/self-imitation-learning).
+        reset_fraction: ``reset``: p_0, the fraction of auto-resets that start from a demo state at
+            update 0; ``p_k = p_0 (1 - k / N)`` while ``k < N``, then 0.
+        reset_threshold: ``reset``: success rate of the demo-started episodes that finished in an
+            update above which the start moves ``reset_step`` demo steps backwards.
+        reset_step: ``reset``: demo steps the start moves back each time.
+        warmstart_lr: Adam step size of the behaviour-cloning and critic warm starts.
     """
 
     policy_lr: jax.Array
@@ -169,6 +209,14 @@ class HParams:
     demo_updates: jax.Array
     demo_fraction: jax.Array
     demo_index: jax.Array
+    dapg_lambda0: jax.Array
+    dapg_lambda1: jax.Array
+    sil_coef: jax.Array
+    sil_value_coef: jax.Array
+    reset_fraction: jax.Array
+    reset_threshold: jax.Array
+    reset_step: jax.Array
+    warmstart_lr: jax.Array
 
     @classmethod
     def create(
@@ -187,6 +235,14 @@ class HParams:
         demo_updates: int = 0,
         demo_fraction: float = 1.0,
         demo_index: int = 0,
+        dapg_lambda0: float = 0.01,
+        dapg_lambda1: float = 0.95,
+        sil_coef: float = 1.0,
+        sil_value_coef: float = 0.01,
+        reset_fraction: float = 0.5,
+        reset_threshold: float = 0.5,
+        reset_step: int = 10,
+        warmstart_lr: float = 1e-3,
     ) -> HParams:
         """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index)."""
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
@@ -205,6 +261,14 @@ class HParams:
             demo_updates=i32(demo_updates),
             demo_fraction=f32(demo_fraction),
             demo_index=i32(demo_index),
+            dapg_lambda0=f32(dapg_lambda0),
+            dapg_lambda1=f32(dapg_lambda1),
+            sil_coef=f32(sil_coef),
+            sil_value_coef=f32(sil_value_coef),
+            reset_fraction=f32(reset_fraction),
+            reset_threshold=f32(reset_threshold),
+            reset_step=i32(reset_step),
+            warmstart_lr=f32(warmstart_lr),
         )
 
     @classmethod

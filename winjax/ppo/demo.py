@@ -9,8 +9,23 @@ program serves every N, fraction and demo index (all traced), and with N = 0 the
 batch, bit for bit. Replaced agent rows were still simulated: env steps per update do not depend on N,
 and GAE of the kept agent rows is computed on whole unrolls.
 
-Strategies say how demo rows get the fields a `Batch` needs; they are chosen statically by name from
-`STRATEGIES` (``PPOConfig.demo_strategy``).
+Strategies are chosen statically by name from `STRATEGIES` (``PPOConfig.demo_strategy``) and compose:
+``"recompute+dapg+reset"`` or ``("recompute", "dapg", "reset")``. There are three kinds:
+
+- *slot* strategies (at most one) say how the slot's demo rows get log p, advantage and targets:
+  ``paper`` (the stored fields, as the paper) and ``recompute`` (log p = log π_old(a|s) from the policy
+  that starts the update, so the ratio is 1 at the first epoch and PPO's clip is a trust region around
+  the demo action; advantages and targets by GAE with the current critic over the demo's rows in
+  order). Without a slot strategy, demo rows never enter the PPO batch.
+- *loss* strategies add a term on the run's demo rows (all its valid rows, every minibatch step):
+  ``dapg`` (``-λ0 λ1^k E_D[log π(a|s)]``, `dapg_term`) and ``sil`` (self-imitation, `sil_terms`).
+- ``reset``: a fraction p_k of the training envs' auto-resets start from the demo's stored simulator
+  states, a reverse curriculum that moves backwards from installation as those episodes succeed
+  (`ResetState`, `reset_hook`).
+
+Every strategy acts only while ``update_idx < hp.demo_updates`` (N) and every number of it is traced
+from `HParams`: one compiled program serves every N, and with N = 0 a run is M1's bit for bit. The
+optional warm starts (``PPOConfig.bc_steps``, ``critic_steps``) run in `PPO.init` when N > 0.
 """
 
 from __future__ import annotations
@@ -18,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +43,7 @@ from winjax.ppo.config import HParams
 from winjax.ppo.losses import Batch, compute_gae
 from winjax.ppo.networks import Networks, Params
 from winjax.ppo.normalize import ObsStats
+from winjax.types import EnvState
 
 LOG_PROB_PAPER = math.log(0.75)
 """The paper's stored log-probability of every demonstrated action."""
@@ -49,6 +66,10 @@ class DemoSet:
         log_prob: f32[D, T].
         next_obs: f32[D, T, obs].
         mask: bool[D, T]: valid rows.
+        starts: optional pytree of ``[D, S, ...]`` arrays: the simulator state at each recorded step of
+            each demo, in the form the env's ``start_from(start, key)`` takes (for the window env a
+            `winjax.env.core.StartState`); needed by the ``reset`` strategy.
+        start_mask: optional bool[D, S]: valid starts (a prefix per demo).
     """
 
     obs: jax.Array
@@ -58,6 +79,8 @@ class DemoSet:
     log_prob: jax.Array
     next_obs: jax.Array
     mask: jax.Array
+    starts: Any = None
+    start_mask: jax.Array | None = None
 
     @property
     def num_demos(self) -> int:
@@ -117,31 +140,67 @@ def demo_set_from_episodes(
     )
 
 
-@dataclasses.dataclass(frozen=True)
-class DemoStrategy:
-    """How demo rows become `Batch` rows.
+@struct.dataclass
+class DemoRows(Batch):
+    """One demo's rows as the strategies use them: a `Batch` ``[T]`` and what recomputing needs.
 
     Attributes:
-        prepare: ``(demos, hp, networks) -> Batch[T]``, once per run: the rows of demo
-            ``hp.demo_index`` with their advantages and targets (``weight`` = the demo's mask).
-        slot_rows: ``(rows, index[S], params, obs_stats, networks) -> Batch[S]``, every update: the rows
-            that go into the slot (a strategy may recompute fields with the current networks here).
+        reward: f32[T].
+        next_obs: f32[T, obs].
+        terminal: bool[T]: the demo's last valid row (and padding): no bootstrap after it.
+        cut: bool[T]: the next row is not this row's successor (``next_obs != obs[t + 1]``), so a GAE
+            trace stops here and bootstraps from V(next_obs).
+        to_go: f32[T]: discounted reward-to-go along the rows at the run's γ (G of ``sil`` and the
+            critic warm start).
     """
 
-    prepare: Callable[[DemoSet, HParams, Networks], Batch]
-    slot_rows: Callable[[Batch, jax.Array, Params, ObsStats, Networks], Batch]
+    reward: jax.Array
+    next_obs: jax.Array
+    terminal: jax.Array
+    cut: jax.Array
+    to_go: jax.Array
+
+    def as_batch(self) -> Batch:
+        return Batch(**{f.name: getattr(self, f.name) for f in dataclasses.fields(Batch)})
 
 
-def _paper_prepare(demos: DemoSet, hp: HParams, networks: Networks) -> Batch:
+@dataclasses.dataclass(frozen=True)
+class DemoStrategy:
+    """One demonstration strategy (see the module doc for the kinds).
+
+    Attributes:
+        prepare: slot strategies: ``(demos, hp, networks) -> DemoRows[T]``, once per run: the rows of
+            demo ``hp.demo_index`` with their stored advantages and targets (``weight`` = the mask).
+        slot_rows: slot strategies: ``(rows, index[S], params, obs_stats, networks, hp) -> Batch[S]``,
+            every update: the rows that go into the slot (a strategy may recompute fields here with
+            the networks that start the update).
+        kind: ``"slot"``, ``"loss"`` or ``"reset"``.
+    """
+
+    prepare: Callable[..., Batch] | None = None
+    slot_rows: Callable[..., Batch] | None = None
+    kind: str = "slot"
+
+
+def _terminal_and_cut(demo: DemoSet) -> tuple[jax.Array, jax.Array]:
+    terminal = _terminal_rows(demo.mask)
+    successor = jnp.concatenate([demo.obs[1:], demo.obs[-1:]])
+    cut = ~terminal & jnp.any(demo.next_obs != successor, axis=-1)
+    return terminal, cut
+
+
+def prepare_rows(demos: DemoSet, hp: HParams, networks: Networks) -> DemoRows:
     """The paper's buffer: stored v and log p; advantages by GAE-λ over the stored rows.
 
     Each demo is one path through a Spinning Up ``PPOBuffer``: ``A = GAE(r, v_stored)`` with the run's γ
     and λ, a terminal last row (value 0 after it), and value targets the discounted reward-to-go along
     the stored rows. When the rows are every recorded step and ``v`` is the return-to-go, every δ is 0,
     so demo advantages are 0 before normalisation and the demos act mostly through the value targets.
+    Every strategy starts from these rows.
     """
     demo = jax.tree.map(lambda x: x[hp.demo_index], demos)
-    done = _terminal_rows(demo.mask)[:, None]
+    terminal, cut = _terminal_and_cut(demo)
+    done = terminal[:, None]
     value = demo.value[:, None]
     next_value = jnp.concatenate([value[1:], jnp.zeros_like(value[:1])])
     reward = demo.reward[:, None]
@@ -149,7 +208,9 @@ def _paper_prepare(demos: DemoSet, hp: HParams, networks: Networks) -> Batch:
     valid = demo.mask[:, None]
     gae = compute_gae(reward, value, next_value, done, not_truncated, hp.gamma, hp.gae_lambda, valid)
     to_go = compute_gae(reward, value, next_value, done, not_truncated, hp.gamma, 1.0, valid)
-    return Batch(
+    zeros = jnp.zeros_like(value)
+    rtg = compute_gae(reward, zeros, zeros, done, not_truncated, hp.gamma, 1.0, valid).returns[:, 0]
+    return DemoRows(
         obs=demo.obs,
         action=networks.from_env(demo.action),
         log_prob=demo.log_prob,
@@ -158,19 +219,310 @@ def _paper_prepare(demos: DemoSet, hp: HParams, networks: Networks) -> Batch:
         returns=to_go.returns[:, 0],
         weight=demo.mask.astype(jnp.float32),
         is_demo=jnp.ones_like(demo.mask),
+        reward=demo.reward,
+        next_obs=demo.next_obs,
+        terminal=terminal,
+        cut=cut,
+        to_go=jnp.where(demo.mask, rtg, 0.0),
     )
 
 
+_paper_prepare = prepare_rows  # the name the paper strategy had
+
+
+def _batch_of(rows: Batch) -> Batch:
+    return rows.as_batch() if isinstance(rows, DemoRows) else rows
+
+
 def _gather_rows(
-    rows: Batch, index: jax.Array, params: Params, obs_stats: ObsStats, networks: Networks
+    rows: Batch,
+    index: jax.Array,
+    params: Params,
+    obs_stats: ObsStats,
+    networks: Networks,
+    hp: HParams | None = None,
 ) -> Batch:
-    del params, obs_stats, networks  # the paper keeps the stored fields
-    return jax.tree.map(lambda x: x[index], rows)
+    del params, obs_stats, networks, hp  # the paper keeps the stored fields
+    return jax.tree.map(lambda x: x[index], _batch_of(rows))
+
+
+def recompute_fields(
+    rows: DemoRows, params: Params, obs_stats: ObsStats, networks: Networks, hp: HParams
+) -> Batch:
+    """The ``recompute`` strategy's fields of every row, from the networks that start the update.
+
+    ``log p = log π(a|s)`` (ratio 1 at the first epoch); ``value = V(s)``; advantages by GAE-λ with
+    ``δ_t = r_t + γ V(s'_t) - V(s_t)`` over the rows in order, no bootstrap after the terminal row, and
+    the trace cut (bootstrapping from V(s'_t)) where the next row is not the successor; value targets
+    ``A + V``.
+    """
+    sg = jax.lax.stop_gradient
+    log_prob = sg(networks.dist(params.policy, obs_stats, rows.obs).log_prob(rows.action))
+    value = sg(networks.value(params.value, obs_stats, rows.obs))
+    next_value = sg(networks.value(params.value, obs_stats, rows.next_obs))
+    done = rows.terminal | rows.cut
+    col = lambda x: x[:, None]  # noqa: E731
+    gae = compute_gae(
+        col(rows.reward),
+        col(value),
+        col(next_value),
+        col(done),
+        col(rows.cut),
+        hp.gamma,
+        hp.gae_lambda,
+        col(rows.weight > 0),
+    )
+    valid = rows.weight > 0
+    return _batch_of(rows).replace(
+        log_prob=jnp.where(valid, log_prob, 0.0),
+        value=jnp.where(valid, value, 0.0),
+        advantage=gae.advantage[:, 0],
+        returns=jnp.where(valid, gae.returns[:, 0], 0.0),
+    )
+
+
+def _recompute_rows(
+    rows: DemoRows, index: jax.Array, params: Params, obs_stats: ObsStats, networks: Networks, hp: HParams
+) -> Batch:
+    full = recompute_fields(rows, params, obs_stats, networks, hp)
+    return jax.tree.map(lambda x: x[index], full)
 
 
 STRATEGIES: dict[str, DemoStrategy] = {
-    "paper": DemoStrategy(prepare=_paper_prepare, slot_rows=_gather_rows),
+    "paper": DemoStrategy(prepare=prepare_rows, slot_rows=_gather_rows, kind="slot"),
+    "recompute": DemoStrategy(prepare=prepare_rows, slot_rows=_recompute_rows, kind="slot"),
+    "dapg": DemoStrategy(kind="loss"),
+    "sil": DemoStrategy(kind="loss"),
+    "reset": DemoStrategy(kind="reset"),
 }
+
+
+def check_strategies(names: tuple[str, ...]) -> tuple[str, ...]:
+    """Validates a composition of strategy names; returns it. At most one slot strategy, no repeats."""
+    unknown = [n for n in names if n not in STRATEGIES]
+    if unknown:
+        raise ValueError(f"unknown demo strategy {unknown[0]!r}; choose from {sorted(STRATEGIES)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"demo strategy named twice in {names}")
+    slots = [n for n in names if STRATEGIES[n].kind == "slot"]
+    if len(slots) > 1:
+        raise ValueError(f"at most one slot strategy (paper or recompute), got {slots}")
+    return names
+
+
+def slot_strategy(names: tuple[str, ...]) -> DemoStrategy | None:
+    """The composition's slot strategy, or None."""
+    slots = [STRATEGIES[n] for n in names if STRATEGIES[n].kind == "slot"]
+    return slots[0] if slots else None
+
+
+# --- added loss terms ------------------------------------------------------------------------------
+
+
+def _masked_mean(x: jax.Array, w: jax.Array) -> jax.Array:
+    return jnp.sum(w * x) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+def dapg_weight(hp: HParams, update_idx: jax.Array) -> jax.Array:
+    """``λ0 · λ1^k`` while ``k < N``, else 0."""
+    k = update_idx.astype(jnp.float32)
+    weight = hp.dapg_lambda0 * jnp.power(hp.dapg_lambda1, k)
+    return jnp.where(update_idx < hp.demo_updates, weight, 0.0)
+
+
+def dapg_term(log_prob: jax.Array, weight: jax.Array, coef: jax.Array) -> jax.Array:
+    """DAPG's demo term ``-coef · mean_D[log π(a|s)]`` over the rows of nonzero ``weight``."""
+    return -coef * _masked_mean(log_prob, weight)
+
+
+def sil_terms(
+    log_prob: jax.Array, value: jax.Array, returns: jax.Array, weight: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Self-imitation (Oh et al. 2018): ``(E[-log π(a|s) (G - V)+], E[((G - V)+)^2] / 2)``.
+
+    The clipped advantage is a constant for the policy term (no gradient into the critic from it);
+    the value term trains the critic towards G where G beats V. Means are over rows of nonzero weight.
+    """
+    adv = jnp.maximum(returns - value, 0.0)
+    policy = _masked_mean(-log_prob * jax.lax.stop_gradient(adv), weight)
+    value_term = 0.5 * _masked_mean(jnp.square(adv), weight)
+    return policy, value_term
+
+
+@struct.dataclass
+class DemoLossStats:
+    """Added demo loss terms of one minibatch step (already weighted; 0 when inactive)."""
+
+    dapg_loss: jax.Array
+    sil_loss: jax.Array
+    sil_rows: jax.Array
+
+
+def demo_loss(
+    names: tuple[str, ...],
+    params: Params,
+    networks: Networks,
+    obs_stats: ObsStats,
+    rows: DemoRows | None,
+    hp: HParams,
+    update_idx: jax.Array,
+    agent: Batch | None = None,
+    agent_success: jax.Array | None = None,
+) -> tuple[jax.Array, DemoLossStats]:
+    """The added loss terms of the loss strategies in ``names`` (0 where none is selected or inactive).
+
+    Args:
+        names: the composition.
+        params, networks, obs_stats: current networks.
+        rows: `DemoRows` of the run's demo.
+        hp: hyperparameters.
+        update_idx: k.
+        agent: the minibatch (for ``sil`` on the agent's successful rows), with ``agent_success``
+            f32[R] marking its rows whose episode ended in a success.
+    """
+    zero = jnp.zeros((), jnp.float32)
+    if rows is None or not any(STRATEGIES[n].kind == "loss" for n in names):
+        return zero, DemoLossStats(zero, zero, zero)
+    active = update_idx < hp.demo_updates
+    w = rows.weight
+    log_prob = networks.dist(params.policy, obs_stats, rows.obs).log_prob(rows.action)
+    total, dapg, sil, sil_rows = zero, zero, zero, zero
+    if "dapg" in names:
+        dapg = dapg_term(log_prob, w, dapg_weight(hp, update_idx))
+        total = total + dapg
+    if "sil" in names:
+        value = networks.value(params.value, obs_stats, rows.obs)
+        lp, v, g, sw = log_prob, value, rows.to_go, w
+        if agent is not None and agent_success is not None:
+            agent_lp = networks.dist(params.policy, obs_stats, agent.obs).log_prob(agent.action)
+            agent_v = networks.value(params.value, obs_stats, agent.obs)
+            lp = jnp.concatenate([lp, agent_lp])
+            v = jnp.concatenate([v, agent_v])
+            g = jnp.concatenate([g, agent.returns])
+            sw = jnp.concatenate([sw, agent_success * agent.weight])
+        policy_term, value_term = sil_terms(lp, v, g, sw)
+        sil = jnp.where(active, hp.sil_coef * (policy_term + hp.sil_value_coef * value_term), 0.0)
+        sil_rows = jnp.where(active, jnp.sum(sw), 0.0)
+        total = total + sil
+    return total, DemoLossStats(dapg_loss=dapg, sil_loss=sil, sil_rows=sil_rows)
+
+
+def episode_success(reward: jax.Array, done: jax.Array, truncated: jax.Array) -> jax.Array:
+    """bool[T, B]: the row's episode ends within the unroll in a success (a termination with positive
+    reward: the window task's installation; its collision reward is negative)."""
+    success = done & ~truncated & (reward > 0)
+
+    def backward(nxt, row):
+        s, d = row
+        out = jnp.where(d, s, nxt)
+        return out, out
+
+    _, out = jax.lax.scan(backward, jnp.zeros_like(done[0]), (success, done), reverse=True)
+    return out
+
+
+# --- reset: episodes from demo states (a reverse curriculum) ---------------------------------------
+
+
+@struct.dataclass
+class ResetState:
+    """The ``reset`` strategy's part of the carry.
+
+    Attributes:
+        back: i32[]: demo steps back from the demo's last start; the start index is
+            ``max(L - 1 - back, 0)`` for a demo of L starts.
+        from_demo: bool[B]: env b's current episode started from a demo state.
+    """
+
+    back: jax.Array
+    from_demo: jax.Array
+
+    @classmethod
+    def zeros(cls, num_envs: int) -> ResetState:
+        return cls(back=jnp.zeros((), jnp.int32), from_demo=jnp.zeros((num_envs,), bool))
+
+
+@struct.dataclass
+class ResetStats:
+    """Counts of one rollout: demo starts made, demo-started episodes that ended, and their successes."""
+
+    starts: jax.Array
+    ended: jax.Array
+    successes: jax.Array
+
+
+def reset_probability(hp: HParams, update_idx: jax.Array) -> jax.Array:
+    """``p_k = p_0 (1 - k / N)`` while ``k < N``, else 0."""
+    n = jnp.maximum(hp.demo_updates, 1).astype(jnp.float32)
+    p = hp.reset_fraction * (1.0 - update_idx.astype(jnp.float32) / n)
+    return jnp.where(update_idx < hp.demo_updates, jnp.clip(p, 0.0, 1.0), 0.0)
+
+
+def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array:
+    """i32[]: the start state of demo ``hp.demo_index`` that ``back`` steps back from its end is."""
+    length = jnp.sum(demos.start_mask[hp.demo_index].astype(jnp.int32))
+    return jnp.clip(length - 1 - back, 0, jnp.maximum(length - 1, 0))
+
+
+def demo_start_state(env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array) -> EnvState:
+    """The first `EnvState` of an episode started from the curriculum's demo state."""
+    index = reset_start_index(demos, hp, back)
+    start = jax.tree.map(lambda x: x[hp.demo_index, index], demos.starts)
+    return env.start_from(start, key)
+
+
+def reset_hook(start: EnvState, p: jax.Array):
+    """The rollout's restart hook: each auto-reset becomes ``start`` with probability ``p``.
+
+    Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
+    ResetStats, key)``. A demo start keeps the step's reward, done, truncated, terminal_obs, key and
+    nonfinite (they describe the finished episode and the env's own random stream) and takes the
+    physics, observation, episode step and task flags of ``start``.
+    """
+
+    def hook(carry, nxt: EnvState):
+        from_demo, stats, key = carry
+        key, key_pick = jax.random.split(key)
+        done = nxt.done
+        chosen = done & jax.random.bernoulli(key_pick, p, done.shape)
+        success = done & ~nxt.truncated & (nxt.reward > 0)
+        ended = done & from_demo
+
+        def pick(fresh, old):
+            mask = chosen.reshape(chosen.shape + (1,) * (old.ndim - 1))
+            return jnp.where(mask, fresh[None].astype(old.dtype), old)
+
+        replaced = jax.tree.map(
+            pick,
+            (start.physics, start.obs, start.step, start.task),
+            (
+                nxt.physics,
+                nxt.obs,
+                nxt.step,
+                nxt.task,
+            ),
+        )
+        physics, obs, step, task = replaced
+        nxt = nxt.replace(physics=physics, obs=obs, step=step, task=task)
+        stats = ResetStats(
+            starts=stats.starts + jnp.sum(chosen.astype(jnp.int32)),
+            ended=stats.ended + jnp.sum(ended.astype(jnp.int32)),
+            successes=stats.successes + jnp.sum((ended & success).astype(jnp.int32)),
+        )
+        from_demo = jnp.where(done, chosen, from_demo)
+        return (from_demo, stats, key), nxt
+
+    return hook
+
+
+def advance_curriculum(
+    state: ResetState, stats: ResetStats, hp: HParams, active: jax.Array, from_demo: jax.Array
+) -> ResetState:
+    """Moves the start back by ``hp.reset_step`` when the demo-started episodes that ended in this
+    rollout succeeded at a rate of at least ``hp.reset_threshold`` (only while active)."""
+    rate = stats.successes.astype(jnp.float32) / jnp.maximum(stats.ended, 1).astype(jnp.float32)
+    move = active & (stats.ended > 0) & (rate >= hp.reset_threshold)
+    return ResetState(back=state.back + jnp.where(move, hp.reset_step, 0), from_demo=from_demo)
 
 
 def sample_slot(
@@ -229,7 +581,7 @@ def demo_slot(
     active = update_idx < hp.demo_updates
     n_active = jnp.round(hp.demo_fraction * slot).astype(jnp.int32)
     index, take = sample_slot(key, prepared.weight > 0, slot, n_active)
-    rows = strategy.slot_rows(prepared, index, params, obs_stats, networks)
+    rows = strategy.slot_rows(prepared, index, params, obs_stats, networks, hp)
     return DemoSlot(rows=rows, take=take & active)
 
 

@@ -270,6 +270,21 @@ class NonFiniteProbe:
         return nxt.replace(reward=reward, obs=obs, terminal_obs=terminal_obs)
 
 
+@struct.dataclass
+class ProbeStart:
+    """A stored probe state (what ``ProbeBank.start_from`` starts an episode at).
+
+    Attributes:
+        obs: f32[obs]: the bank's (padded) observation.
+        context: f32[]: the probe's context (its random sign, or the delayed probe's first action).
+        step: i32[]: the episode step.
+    """
+
+    obs: jax.Array
+    context: jax.Array
+    step: jax.Array
+
+
 def _pad_obs(state: EnvState, size: int) -> EnvState:
     pad = lambda x: jnp.pad(x, (0, size - x.shape[-1]))  # noqa: E731
     return state.replace(obs=pad(state.obs), terminal_obs=pad(state.terminal_obs))
@@ -305,6 +320,10 @@ class ProbeBank:
         size = self.observation_size
         branches = [lambda k, p=p: _pad_obs(p.reset(k), size) for p in self.probes]
         return jax.lax.switch(self.index, branches, key)
+
+    def start_from(self, start: ProbeStart, key: jax.Array) -> EnvState:
+        """An episode's first state at a stored `ProbeStart` (what the ``reset`` demo strategy uses)."""
+        return _state(start.obs, start.context, key, start.step)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         size = self.observation_size

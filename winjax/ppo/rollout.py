@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -68,6 +70,7 @@ class RolloutOutput:
     tracker: EpisodeTracker
     transitions: Transition  # [T, B]
     stats: RolloutStats
+    restart_carry: Any = None  # the restart hook's final carry (None without a hook)
 
 
 def _finite_rows(x: jax.Array) -> jax.Array:
@@ -83,6 +86,8 @@ def rollout(
     tracker: EpisodeTracker,
     key: jax.Array,
     unroll_length: int,
+    restart=None,
+    restart_carry=None,
 ) -> RolloutOutput:
     """Runs the stochastic policy for ``unroll_length`` steps in every environment.
 
@@ -96,6 +101,9 @@ def rollout(
         tracker: running episode returns.
         key: PRNG key.
         unroll_length: static T.
+        restart: optional ``hook(carry, next_state[B]) -> (carry, next_state[B])`` applied after every
+            step, e.g. to start some new episodes elsewhere than the env's own auto-reset (the
+            ``reset`` demo strategy); its carry starts at ``restart_carry``.
 
     Returns:
         `RolloutOutput` with the final env state, the tracker, the ``[T, B]`` transitions and the
@@ -104,13 +112,15 @@ def rollout(
     step_env = jax.vmap(env.step)
 
     def step(carry, key_t):
-        state, track = carry
+        state, track, hook_carry = carry
         # A non-finite observation must not reach the networks: it would turn the action, and then the
         # physics, into NaN. The row is flagged and left out of training instead.
         obs = jnp.nan_to_num(state.obs, nan=0.0, posinf=0.0, neginf=0.0)
         dist = networks.dist(params.policy, obs_stats, obs)
         u = dist.sample(key_t)
         next_state = step_env(state, dist.to_env(u))
+        if restart is not None:
+            hook_carry, next_state = restart(hook_carry, next_state)
         terminal_obs = jnp.nan_to_num(next_state.terminal_obs, nan=0.0, posinf=0.0, neginf=0.0)
         finite = (
             jnp.isfinite(next_state.reward) & _finite_rows(state.obs) & _finite_rows(next_state.terminal_obs)
@@ -138,9 +148,16 @@ def rollout(
         track = EpisodeTracker(
             episode_return=jnp.where(done, 0.0, ret), episode_length=jnp.where(done, 0, length)
         )
-        return (next_state, track), (transition, finished)
+        return (next_state, track, hook_carry), (transition, finished)
 
     keys = jax.random.split(key, unroll_length)
-    (env_state, tracker), (transitions, finished) = jax.lax.scan(step, (env_state, tracker), keys)
+    start = (env_state, tracker, restart_carry)
+    (env_state, tracker, restart_carry), (transitions, finished) = jax.lax.scan(step, start, keys)
     stats = jax.tree.map(lambda x: jnp.sum(x, axis=0), finished)
-    return RolloutOutput(env_state=env_state, tracker=tracker, transitions=transitions, stats=stats)
+    return RolloutOutput(
+        env_state=env_state,
+        tracker=tracker,
+        transitions=transitions,
+        stats=stats,
+        restart_carry=restart_carry,
+    )
