@@ -171,6 +171,58 @@ def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
     return np.stack(rows).astype(np.float32)
 
 
+def weld_at_pickup(env, demos: Demos, e: int) -> np.ndarray:
+    """bool[neq]: the equality constraints episode ``e`` has on after its pickup (the env's rule).
+
+    The env switches on the weld nearer the window's pose relative to the tool at pickup; this applies
+    the same rule to the stored pickup state (tool orientation from C MuJoCo's kinematics).
+    """
+    import mujoco
+
+    from winjax.env import geometry
+
+    ep = demos.episode(e)
+    m, ids = env.scene.mj_model, env.scene.ids
+    pickup = int(ep["key_states"][1])
+    states = demos.states(e)
+    d = mujoco.MjData(m)
+    d.qpos[:14] = states[pickup, :14]
+    mujoco.mj_forward(m, d)
+    tool = d.sensordata[ids.sensor_ee_quat : ids.sensor_ee_quat + 4]
+    wquat = states[pickup, 10:14]
+    rel = np.asarray(geometry.quat_mul(geometry.quat_conj(np.asarray(tool, np.float32)), wquat))
+    along = abs(rel[1]) >= abs(rel[2])
+    eq = np.zeros(m.neq, bool)
+    eq[ids.weld_eqs[0 if along else 1]] = True
+    return eq
+
+
+def start_states(env, demos: Demos, e: int) -> dict[str, np.ndarray]:
+    """The simulator state at each step s_0..s_{T-1} of episode ``e``: `winjax.env.core.StartState`
+    fields with a leading [T] axis (what the ``reset`` demo strategy starts episodes from).
+
+    qpos and qvel are the stored ones; ctrl is the joint targets in force at s_t (``init_ctrl``, then
+    the targets commanded at step t - 1); the grasp weld is on from the pickup state on (the env's
+    choice of weld, `weld_at_pickup`); mocap bodies are the episode's initial ones (the target does
+    not move; the marker is visual only).
+    """
+    ep = demos.episode(e)
+    n = len(ep["actions"])
+    pickup = int(ep["key_states"][1])
+    ctrl = np.concatenate([ep["init_ctrl"][None], ep["ctrl"][:-1]]).astype(np.float32)
+    held = weld_at_pickup(env, demos, e)
+    eq = np.where((np.arange(n) >= pickup)[:, None], held[None], ep["init_eq_active"][None])
+    rep = lambda x: np.repeat(np.asarray(x, np.float32)[None], n, axis=0)  # noqa: E731
+    return {
+        "qpos": np.asarray(ep["qpos"], np.float32),
+        "qvel": np.asarray(ep["qvel"], np.float32),
+        "ctrl": ctrl,
+        "eq_active": eq.astype(bool),
+        "mocap_pos": rep(ep["init_mocap_pos"]),
+        "mocap_quat": rep(ep["init_mocap_quat"]),
+    }
+
+
 def to_demo_set(
     demos: Demos,
     max_delta,
@@ -183,6 +235,7 @@ def to_demo_set(
     action_clip: float = 0.999,
     episodes=None,
     env=None,
+    with_starts: bool = True,
 ):
     """The learner's `winjax.ppo.demo.DemoSet` [D, n_rows] (padded, masked) and a `PreprocessInfo`.
 
@@ -199,6 +252,8 @@ def to_demo_set(
         episodes: which episodes (default all).
         env: when given, observations are the env's own (``observations_for``): needed for
             ``EnvConfig(observation="rich")``; default: the stored 21 numbers.
+        with_starts: with ``env``, also fill ``DemoSet.starts`` / ``start_mask`` with the simulator
+            state of every recorded step (`start_states`), for the ``reset`` demo strategy.
     """
     from winjax.ppo.demo import demo_set_from_episodes
 
@@ -225,6 +280,24 @@ def to_demo_set(
         kept_all.append(kept)
         clipped.append(c)
     demo_set = demo_set_from_episodes(obs, act, rew, mask, gamma=gamma, next_obs=nxt)
+    if env is not None and with_starts:
+        import jax.numpy as jnp
+
+        from winjax.env.core import StartState
+
+        per_ep = [start_states(env, demos, e) for e in episodes]
+        s_max = max(len(p["qpos"]) for p in per_ep)
+        start_mask = np.zeros((d, s_max), bool)
+        fields = {}
+        for name in per_ep[0]:
+            tail = per_ep[0][name].shape[1:]
+            out = np.zeros((d, s_max) + tail, per_ep[0][name].dtype)
+            for i, p in enumerate(per_ep):
+                out[i, : len(p[name])] = p[name]
+                out[i, len(p[name]) :] = p[name][-1]  # padding repeats the last valid start
+                start_mask[i, : len(p[name])] = True
+            fields[name] = jnp.asarray(out)
+        demo_set = demo_set.replace(starts=StartState(**fields), start_mask=jnp.asarray(start_mask))
     return demo_set, PreprocessInfo(
         kept=tuple(kept_all), clipped=tuple(clipped), method=method, action_source=action_source
     )

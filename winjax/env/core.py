@@ -92,6 +92,15 @@ class Env:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         return step_autoreset(self, state, action)
 
+    def start_from(self, start: StartState, key: jax.Array) -> EnvState:
+        """The first state of an episode at a stored ``StartState`` (e.g. a demonstration's step).
+
+        The grasp flag follows the welds: a start with a grasp weld on is a held window (its pickup
+        reward counted as paid). Used by the ``reset`` demo strategy.
+        """
+        held = jnp.any(start.eq_active[jnp.array(self.scene.ids.weld_eqs)])
+        return state_at(self, start, key, grasped=held)
+
 
 def make_env(config: EnvConfig | None = None) -> Env:
     """Builds the scene, its physics backend and the task constants."""

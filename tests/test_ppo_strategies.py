@@ -1,0 +1,392 @@
+"""Demonstration strategies beyond the paper: worked examples of each term, composition, the reset
+strategy's start states, N = 0 == M1 bit for bit and one program for every N (tiny shared programs)."""
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from winjax.ppo import HParams, PPOConfig, demo_set_from_episodes, make_ppo, stack_hparams
+from winjax.ppo import demo as D
+from winjax.ppo import probes as P
+from winjax.ppo.networks import ActionDist, Params
+from winjax.ppo.train import _masked_quantile
+
+# --- worked examples of the terms ------------------------------------------------------------------
+
+
+def test_dapg_term_and_weight():
+    log_prob = jnp.array([-1.0, -2.0, -4.0])
+    weight = jnp.array([1.0, 1.0, 0.0])
+    hp = HParams.create(demo_updates=5, dapg_lambda0=0.01, dapg_lambda1=0.95)
+    w2 = D.dapg_weight(hp, jnp.int32(2))
+    np.testing.assert_allclose(w2, 0.01 * 0.95**2, rtol=1e-6)
+    assert float(D.dapg_weight(hp, jnp.int32(5))) == 0.0  # k >= N: off
+    # -λ0 λ1^2 · mean(-1, -2) = 0.009025 * 1.5
+    np.testing.assert_allclose(D.dapg_term(log_prob, weight, w2), 0.0135375, rtol=1e-6)
+    grad = jax.grad(lambda lp: D.dapg_term(lp, weight, w2))(log_prob)
+    np.testing.assert_allclose(grad, [-0.0045125, -0.0045125, 0.0], rtol=1e-6)
+
+
+def test_sil_terms_worked_example():
+    log_prob = jnp.array([-1.0, -2.0, -3.0])
+    value = jnp.array([1.0, 3.0, 0.0])
+    returns = jnp.array([2.0, 2.0, 1.0])
+    weight = jnp.array([1.0, 1.0, 0.0])
+    # (G - V)+ = (1, 0, [1, padding]); policy term mean(1·1, 2·0) = 0.5; value term 0.5·mean(1, 0).
+    policy, value_term = D.sil_terms(log_prob, value, returns, weight)
+    np.testing.assert_allclose([policy, value_term], [0.5, 0.25], rtol=1e-6)
+    g_lp = jax.grad(lambda lp: D.sil_terms(lp, value, returns, weight)[0])(log_prob)
+    np.testing.assert_allclose(g_lp, [-0.5, 0.0, 0.0], rtol=1e-6)
+    # The policy term sends nothing into the critic; the value term pulls V up where G beats it.
+    g_v_policy = jax.grad(lambda v: D.sil_terms(log_prob, v, returns, weight)[0])(value)
+    np.testing.assert_array_equal(g_v_policy, 0.0)
+    g_v = jax.grad(lambda v: D.sil_terms(log_prob, v, returns, weight)[1])(value)
+    np.testing.assert_allclose(g_v, [-0.5, 0.0, 0.0], rtol=1e-6)
+
+
+@dataclasses.dataclass(frozen=True)
+class _StubNetworks:
+    """V(s) = s[0]; the policy is N(0, 1) per dimension everywhere."""
+
+    def dist(self, params, stats, obs):
+        zeros = jnp.zeros(obs.shape[:-1] + (1,))
+        return ActionDist(mean=zeros, log_std=zeros)
+
+    def value(self, params, stats, obs):
+        return obs[..., 0]
+
+    def from_env(self, action):
+        return action
+
+
+_NO_PARAMS = Params(policy={}, value={})
+
+
+def _three_rows(next_first=2.0):
+    obs = np.array([[[1.0], [2.0], [3.0]]], np.float32)
+    demos = demo_set_from_episodes(
+        obs, np.array([[[0.0], [1.0], [2.0]]]), [[0.5, 0.0, 1.0]], np.ones((1, 3), bool)
+    )
+    nxt = np.array([[[next_first], [3.0], [3.0]]], np.float32)
+    return demos.replace(next_obs=jnp.asarray(nxt))
+
+
+def test_recompute_fields_worked_example():
+    hp = HParams.create(gamma=0.9, gae_lambda=0.5)
+    nets = _StubNetworks()
+    rows = D.prepare_rows(_three_rows(), hp, nets)
+    out = D.recompute_fields(rows, _NO_PARAMS, None, nets, hp)
+    # V = (1, 2, 3), V(s') = (2, 3, -); δ = (0.5 + 1.8 - 1, 0 + 2.7 - 2, 1 - 3) = (1.3, 0.7, -2)
+    # A = (1.3 + 0.45 (0.7 + 0.45·(-2)), 0.7 + 0.45·(-2), -2) = (1.21, -0.2, -2); targets A + V.
+    np.testing.assert_allclose(out.advantage, [1.21, -0.2, -2.0], rtol=1e-6)
+    np.testing.assert_allclose(out.returns, [2.21, 1.8, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(out.value, [1.0, 2.0, 3.0])
+    # log π_old(a|s) of N(0, 1): the ratio is 1 at the first epoch.
+    lp = -0.5 * np.array([0.0, 1.0, 4.0]) - 0.5 * math.log(2 * math.pi)
+    np.testing.assert_allclose(out.log_prob, lp, rtol=1e-6)
+
+
+def test_recompute_cuts_the_trace_where_rows_are_not_successors():
+    hp = HParams.create(gamma=0.9, gae_lambda=0.5)
+    nets = _StubNetworks()
+    rows = D.prepare_rows(_three_rows(next_first=5.0), hp, nets)
+    np.testing.assert_array_equal(rows.cut, [True, False, False])
+    out = D.recompute_fields(rows, _NO_PARAMS, None, nets, hp)
+    # Row 0 bootstraps from V(s'_0) = 5 and takes nothing from row 1: A_0 = 0.5 + 4.5 - 1.
+    np.testing.assert_allclose(out.advantage, [4.0, -0.2, -2.0], rtol=1e-6)
+
+
+def test_masked_quantiles_nearest_rank():
+    x = jnp.array([5.0, 1.0, 3.0, 100.0])
+    w = jnp.array([1.0, 1.0, 1.0, 0.0])
+    got = [float(_masked_quantile(x, w, q)) for q in (0.1, 0.5, 0.9)]
+    assert got == [1.0, 3.0, 5.0]
+    assert float(_masked_quantile(x, jnp.zeros(4), 0.5)) == 0.0
+
+
+def test_reset_schedule_and_curriculum():
+    hp = HParams.create(demo_updates=4, reset_fraction=0.5, reset_threshold=0.5, reset_step=3)
+    p = [float(D.reset_probability(hp, jnp.int32(k))) for k in (0, 2, 4, 9)]
+    np.testing.assert_allclose(p, [0.5, 0.25, 0.0, 0.0])
+    assert float(D.reset_probability(hp.replace(demo_updates=jnp.int32(0)), jnp.int32(0))) == 0.0
+    demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.zeros((1, 6)))
+    idx = [int(D.reset_start_index(demos, hp, jnp.int32(b))) for b in (0, 2, 10)]
+    assert idx == [5, 3, 0]
+    state = D.ResetState.zeros(2)
+    on = jnp.ones((), bool)
+    flags = jnp.zeros(2, bool)
+    moved = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(2)), hp, on, flags)
+    kept = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(1)), hp, on, flags)
+    off = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(4)), hp, ~on, flags)
+    assert (int(moved.back), int(kept.back), int(off.back)) == (3, 0, 0)
+
+
+def test_episode_success_marks_rows_of_successful_episodes():
+    # One env: an episode ending in +1 at t=1, one truncated at t=3, one still running at t=4.
+    reward = jnp.array([[0.0], [1.0], [0.0], [1.0], [0.0]])
+    done = jnp.array([[0], [1], [0], [1], [0]], bool)
+    truncated = jnp.array([[0], [0], [0], [1], [0]], bool)
+    got = D.episode_success(reward, done, truncated)[:, 0]
+    np.testing.assert_array_equal(got, [1, 1, 0, 0, 0])
+
+
+def test_reset_hook_replaces_only_chosen_auto_resets():
+    bank = P.ProbeBank((P.ConstantRewardProbe(),))
+    states = jax.vmap(bank.reset)(jax.random.split(jax.random.key(0), 3))
+    nxt = states.replace(done=jnp.array([True, False, True]), reward=jnp.array([1.0, 0.0, -1.0]))
+    start = bank.start_from(
+        P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
+    )
+    zero = jnp.zeros((), jnp.int32)
+    carry = (jnp.array([True, True, False]), D.ResetStats(zero, zero, zero), jax.random.key(1))
+    (from_demo, stats, _), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
+    np.testing.assert_array_equal(out.obs[:, 0], [7.0, 1.0, 7.0])
+    np.testing.assert_array_equal(out.step, [2, 0, 2])
+    np.testing.assert_array_equal(out.reward, nxt.reward)  # the finished episode's step is kept
+    np.testing.assert_array_equal(from_demo, [True, True, True])
+    # Env 0's demo-started episode ended in a success; env 2's episode was not demo-started.
+    assert (int(stats.starts), int(stats.ended), int(stats.successes)) == (2, 1, 1)
+    _, same = D.reset_hook(start, jnp.float32(0.0))(carry, nxt)
+    for a, b in zip(_leaves(same), _leaves(nxt), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+# --- composition -----------------------------------------------------------------------------------
+
+
+def test_strategy_composition_parsing_and_checks():
+    assert PPOConfig(demo_strategy="recompute+dapg").demo_strategies == ("recompute", "dapg")
+    assert PPOConfig(demo_strategy=("sil", "reset")).demo_strategies == ("sil", "reset")
+    assert PPOConfig(demo_strategy=["dapg"]).demo_strategy == ("dapg",)  # hashable
+    with pytest.raises(ValueError, match="at most one slot"):
+        D.check_strategies(("paper", "recompute"))
+    with pytest.raises(ValueError, match="unknown"):
+        D.check_strategies(("bogus",))
+    with pytest.raises(ValueError, match="twice"):
+        D.check_strategies(("dapg", "dapg"))
+    bank = P.ProbeBank((P.ConstantRewardProbe(),))
+    cfg = dataclasses.replace(CONFIG, demo_strategy="reset")
+    with pytest.raises(ValueError, match="starts"):
+        make_ppo(bank, cfg, _demos().replace(starts=None, start_mask=None))
+    # Added strategies need no slot.
+    make_ppo(bank, dataclasses.replace(CONFIG, demo_strategy="dapg", demo_slot=0), _demos())
+
+
+# --- programs: one per strategy, two lanes (N = 0 and N = 3), shared -------------------------------
+
+CONFIG = PPOConfig(
+    num_envs=4,
+    unroll_length=4,
+    num_minibatches=2,
+    num_epochs=2,
+    num_updates=5,
+    policy_hidden=(8,),
+    value_hidden=(8,),
+    demo_slot=4,
+    bc_steps=2,
+    critic_steps=2,
+    sil_agent_rows=True,
+)
+N_ACTIVE = 3
+HP = HParams.create(gamma=0.9, policy_lr=3e-3, value_lr=1e-2, reset_threshold=0.0, reset_step=1)
+STRATEGY_NAMES = ["paper", "recompute", "dapg", "sil", "reset", "recompute+dapg+sil+reset"]
+
+
+def _bank():
+    return P.ProbeBank((P.ActionRewardProbe(target=0.5),))
+
+
+@functools.cache
+def _demos():
+    rng = np.random.default_rng(0)
+    t = 6
+    mask = np.arange(t)[None] < np.array([6, 3])[:, None]
+    demos = demo_set_from_episodes(
+        rng.normal(size=(2, t, 1)),
+        rng.uniform(-0.9, 0.9, (2, t, 1)),
+        rng.normal(size=(2, t)),
+        mask,
+        gamma=0.9,
+    )
+    starts = P.ProbeStart(
+        obs=jnp.ones((2, t, 1)), context=jnp.zeros((2, t)), step=jnp.zeros((2, t), jnp.int32)
+    )
+    return demos.replace(starts=starts, start_mask=demos.mask)
+
+
+def _lanes():
+    keys = jax.random.split(jax.random.key(3), 2)
+    hp = stack_hparams([HP, HP.replace(demo_updates=jnp.int32(N_ACTIVE))])
+    return keys, hp
+
+
+@functools.cache
+def _program(strategy):
+    if strategy is None:
+        ppo = make_ppo(_bank(), CONFIG)
+    else:
+        ppo = make_ppo(_bank(), dataclasses.replace(CONFIG, demo_strategy=strategy), _demos())
+    return jax.jit(jax.vmap(ppo.train))
+
+
+@functools.cache
+def _result(strategy):
+    return jax.block_until_ready(_program(strategy)(*_lanes()))
+
+
+def _leaves(tree):
+    return [
+        np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+        for x in jax.tree.leaves(tree)
+    ]
+
+
+@pytest.mark.parametrize("strategy", STRATEGY_NAMES)
+def test_n0_is_m1_bit_for_bit(strategy):
+    m1 = jax.tree.map(lambda x: x[0], _result(None))
+    m2 = jax.tree.map(lambda x: x[0], _result(strategy))
+    m2 = dataclasses.replace(m2, carry=m2.carry.replace(demo_reset=None))
+    a, b = _leaves(m1), _leaves(m2)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("strategy", STRATEGY_NAMES)
+def test_one_program_for_every_n(strategy):
+    result = _result(strategy)
+    fn = _program(strategy)
+    keys, hp = _lanes()
+    fn(keys, hp.replace(demo_updates=jnp.array([1, 4], jnp.int32), demo_index=jnp.array([1, 0], jnp.int32)))
+    assert fn._cache_size() == 1
+    # The active lane differs from M1 while its demos act.
+    m1 = _result(None)
+    assert not np.array_equal(result.metrics.policy_loss[1], m1.metrics.policy_loss[1]) or not np.array_equal(
+        result.metrics.value_loss[1], m1.metrics.value_loss[1]
+    )
+
+
+def test_recompute_ratio_is_one_at_the_start():
+    m = _result("recompute").metrics
+    np.testing.assert_allclose(m.demo_ratio_q10[1, :N_ACTIVE], 1.0, rtol=1e-5)
+    np.testing.assert_allclose(m.demo_ratio_q90[1, :N_ACTIVE], 1.0, rtol=1e-5)
+    np.testing.assert_allclose(m.demo_log_ratio_mean[1, :N_ACTIVE], 0.0, atol=1e-5)
+    assert np.all(m.demo_clip_frac_start[1, :N_ACTIVE] == 0)
+
+
+def test_paper_diagnostics_recorded():
+    m = _result("paper").metrics
+    active = slice(0, N_ACTIVE)
+    q10, q50, q90 = (np.asarray(getattr(m, f"demo_ratio_q{q}"))[1, active] for q in (10, 50, 90))
+    assert np.all((0 < q10) & (q10 <= q50) & (q50 <= q90))
+    assert np.all(np.asarray(m.demo_log_ratio_std)[1, active] > 0)
+    share = np.asarray(m.demo_grad_share)[1]
+    assert np.all(np.isfinite(share)) and np.all(share >= 0) and np.all(share[N_ACTIVE:] == 0)
+    # Here the paper's demo ratios sit below 1 - ε and their advantages are negative, so the clip
+    # removes the demo rows' whole policy gradient; recomputed log p (ratio 1) keeps it.
+    assert np.all(np.asarray(m.demo_clip_frac_start)[1, active] == 1)
+    recomputed = np.asarray(_result("recompute").metrics.demo_grad_share)[1]
+    assert np.all(recomputed[active] > 0)
+    # Raw advantages of the paper's dense demos are 0 (δ = 0), normalised ones -mean/std of the batch.
+    np.testing.assert_allclose(m.demo_adv_raw_mean[1, active], 0.0, atol=1e-5)
+    assert np.all(np.asarray(m.demo_adv_mean)[1, active] != 0)
+    for name in ("demo_ratio_q50", "demo_grad_share", "demo_adv_mean", "demo_log_ratio_mean"):
+        assert np.all(np.asarray(getattr(m, name))[0] == 0), name
+
+
+def test_added_terms_active_for_n_updates():
+    m = _result("recompute+dapg+sil+reset").metrics
+    k = np.arange(CONFIG.num_updates)
+    np.testing.assert_allclose(m.dapg_weight[1], np.where(k < N_ACTIVE, 0.01 * 0.95**k, 0.0), rtol=1e-6)
+    assert np.all(np.asarray(m.dapg_loss)[1, :N_ACTIVE] != 0) and np.all(
+        np.asarray(m.dapg_loss)[1, N_ACTIVE:] == 0
+    )
+    assert np.all(np.asarray(m.sil_rows)[1, :N_ACTIVE] >= 6)  # the demo's rows, at least
+    assert np.all(np.asarray(m.sil_loss)[1, N_ACTIVE:] == 0)
+    for name in ("dapg_loss", "sil_loss", "dapg_weight", "reset_starts", "reset_back"):
+        assert np.all(np.asarray(getattr(m, name))[0] == 0), name
+
+
+def test_reset_strategy_starts_episodes_from_demo_states():
+    m = _result("reset").metrics
+    p = np.asarray(m.reset_probability)[1]
+    np.testing.assert_allclose(p[:N_ACTIVE], 0.5 * (1 - np.arange(N_ACTIVE) / N_ACTIVE), rtol=1e-6)
+    starts = np.asarray(m.reset_starts)[1]
+    assert starts[0] > 0 and np.all(starts[N_ACTIVE:] == 0)
+    # One-step episodes with positive reward succeed: with threshold 0 the start moves back once per
+    # update in which demo-started episodes ended, and stays once the demos are off.
+    back = np.asarray(m.reset_back)[1]
+    assert back[N_ACTIVE - 1] >= 1 and np.all(back[N_ACTIVE:] == back[N_ACTIVE - 1])
+    assert np.all(np.diff(back) >= 0)
+
+
+def test_warm_starts_fit_the_demo():
+    cfg = dataclasses.replace(CONFIG, demo_strategy="dapg", bc_steps=50, critic_steps=50)
+    ppo = make_ppo(_bank(), cfg, _demos())
+    init = jax.jit(jax.vmap(ppo.init))
+    keys, hp = _lanes()
+    hp = hp.replace(warmstart_lr=jnp.full((2,), 1e-2))
+    carry = init(keys, hp)
+    rows = ppo.prepare_demos(HP)
+    lanes = [jax.tree.map(lambda x, i=i: x[i], carry.learner) for i in range(2)]
+    log_lik = [
+        float(D._masked_mean(ppo.dist(lr, rows.obs).log_prob(rows.action), rows.weight)) for lr in lanes
+    ]
+    err = [
+        float(D._masked_mean(jnp.square(ppo.value(lr, rows.obs) - rows.to_go), rows.weight)) for lr in lanes
+    ]
+    assert log_lik[1] > log_lik[0] + 0.1 and err[1] < 0.5 * err[0]
+    # N = 0: the plain initial learner.
+    plain = jax.vmap(make_ppo(_bank(), CONFIG).init)(keys, hp)
+    for x, y in zip(_leaves(plain.learner), _leaves(jax.tree.map(lambda x: x, carry.learner)), strict=True):
+        np.testing.assert_array_equal(x[0], y[0])
+
+
+# --- the window env: demo start states are valid simulator states ----------------------------------
+
+
+@pytest.fixture(scope="module")
+def window():
+    from winjax.demos.bundled import bundled_env_config, load_bundled
+    from winjax.demos.preprocess import to_demo_set
+    from winjax.env import make_env
+
+    env = make_env(bundled_env_config())
+    demos = load_bundled(env).select([0])
+    demo_set, _ = to_demo_set(demos, env.consts.max_delta, 16, env=env)
+    return env, demos, demo_set
+
+
+def test_window_demo_starts_are_valid_states(window):
+    from winjax.env import core
+
+    env, demos, demo_set = window
+    ep = demos.episode(0)
+    n, pickup = len(ep["actions"]), int(ep["key_states"][1])
+    assert demo_set.start_mask.shape == (1, n) and bool(np.all(demo_set.start_mask))
+    start_from = jax.jit(env.start_from)
+    step = jax.jit(lambda s, a: core.step(env, s, a))
+    weld = np.array(env.scene.ids.weld_eqs)
+    for t in (0, pickup - 1, pickup, pickup + 300, n - 1):
+        start = jax.tree.map(lambda x, t=t: x[0, t], demo_set.starts)
+        state = start_from(start, jax.random.key(0))
+        held = t >= pickup
+        assert bool(state.task.grasped) == held and bool(state.task.picked_reward_given) == held
+        assert int(np.sum(np.asarray(start.eq_active)[weld])) == int(held)
+        np.testing.assert_array_equal(state.obs[:14], ep["qpos"][t])  # arm and window pose as stored
+        # The demo's own actions from there replay the demo (C MuJoCo) and stay finite.
+        for k in range(min(3, n - t)):
+            state = step(state, ep["actions"][t + k])
+            ref = ep["qpos"][t + k + 1] if t + k + 1 < n else ep["final_qpos"]
+            np.testing.assert_allclose(state.physics.qpos, ref, atol=1e-4)
+            assert bool(np.all(np.isfinite(np.asarray(state.physics.qvel))))
+        ee = state.physics.sensordata[env.scene.ids.sensor_ee_pos : env.scene.ids.sensor_ee_pos + 3]
+        grasp_gap = float(np.linalg.norm(core._grasp_point(env, state.physics) - ee))
+        if held:  # the weld holds the window's grasp point at the tool
+            assert grasp_gap < env.config.pickup_threshold
+    assert bool(state.task.installed)  # the last start installs at once with the demo's last action
