@@ -313,7 +313,7 @@ def _curves(evals: list[dict], agents: int) -> dict[str, np.ndarray]:
 
 
 def run_group(
-    env, p: ConvergencePreset, hps: list[HParams], demos, seed: int, progress: bool, programs=None
+    env, p: ConvergencePreset, hps: list[HParams], demos, seed: int, progress: bool, programs=None, log=print
 ) -> dict:
     """One compiled program over ``len(hps)`` agents; returns their eval curves and the clock."""
     import jax
@@ -340,6 +340,7 @@ def run_group(
         progress=progress,
         tensorboard=False,
         programs=programs,
+        on_chunk=None if progress else lambda info: log(_chunk_line(info, p)),
     )
     total_s = time.perf_counter() - t0
     curves = _curves(result.evals, len(hps))
@@ -358,6 +359,15 @@ def run_group(
         "env_steps_per_s": float(np.median(steps_rate[1:] or steps_rate)) if steps_rate else math.nan,
         "update_rows": metrics,
     }
+
+
+def _chunk_line(info, p: ConvergencePreset) -> str:
+    rates = [r["success_rate"] for r in info.evals if r.get("success_rate") is not None]
+    done = sum(r >= p.criteria.success_rate for r in rates)
+    return (
+        f"winjax: update {info.updates}/{p.budget_updates}, {info.steps_per_s:,.0f} env steps/s, "
+        f"success mean {np.mean(rates) if rates else math.nan:.2f}, {done}/{len(rates)} agents at threshold"
+    )
 
 
 def _pad(items: list, size: int) -> tuple[list, int]:
@@ -396,7 +406,7 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
     for start in range(0, len(agents), size):
         chunk, real = _pad(hps[start : start + size], size)
         log(f"winjax: agents {start}-{start + real - 1} of {len(agents)} ({size} per program)")
-        g = run_group(env, p, chunk, demos, seed + start, progress, programs)
+        g = run_group(env, p, chunk, demos, seed + start, progress, programs, log)
         g["agents"] = list(range(start, start + real))
         g["curves"] = {k: (v[:real] if v.ndim == 2 else v) for k, v in g["curves"].items()}
         g["update_rows"] = [r for r in g["update_rows"] if r["seed"] < real]
@@ -811,6 +821,9 @@ def run(
     results["analysis_updates"] = analyse(p, times, "updates")
     results["curves"] = _setting_curves(w, p)
     results["demo_diagnostics"] = _demo_diagnostics(w)
+    if out_dir:
+        # Written before the peers run, so a peer that fails or overruns loses nothing of winjax's.
+        write_json(os.path.join(out_dir, f"convergence_{p.name}.json"), _finite(results))
     if peers and p.brax:
         try:
             results["brax"] = run_brax(p, w["env"], log)
