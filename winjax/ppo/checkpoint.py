@@ -9,6 +9,10 @@ three items:
   PRNG keys and the fixed eval keys;
 * ``meta``: JSON: configs, hyperparameters, driver counters and the metrics history.
 
+In a multi-process run (``jax.distributed.initialize``) every process calls `save` and `restore`
+with the same arguments: each writes and reads its own shards of the global arrays and process 0 the
+metadata (orbax's multi-process handling), so the directory must be on a file system all of them see.
+
 Leaves are saved as a flat ``{"00000": array, ...}`` dict (typed PRNG keys as their ``key_data``), and
 restored into the tree structure of a freshly built carry, so any pytree env state works and a
 structure mismatch is caught by leaf count and shapes. Saves are synchronous: the driver donates the
@@ -206,7 +210,8 @@ class CheckpointStore:
             rest_abstract["demo_reset"] = abstract_carry.demo_reset
         rest_shardings = None
         if shardings is not None:
-            rep = shardings.key
+            # Replicated over the carry's mesh (the key's own sharding may split seeds).
+            rep = jax.sharding.NamedSharding(shardings.key.mesh, jax.sharding.PartitionSpec())
             rest_shardings = {
                 "env_state": shardings.env_state,
                 "tracker": shardings.tracker,

@@ -4,9 +4,15 @@
 them it can evaluate the deterministic policy on fixed start states, show progress, write metrics,
 save a checkpoint and stop at a success threshold or a budget. A chunk is
 ``jit(vmap(scan(update, K)))`` over ``S`` seeds, its carry donated (updated in place, never copied), and
-placed on a `Mesh` over envs (`winjax.ppo.sharding`). Everything a chunk reads is in the checkpoint,
-and the eval keys are fixed at the start, so an interrupted and resumed run computes exactly what an
-uninterrupted one does.
+placed on a `Mesh` over envs or seeds (`winjax.ppo.sharding`). Everything a chunk reads is in the
+checkpoint, and the eval keys are fixed at the start, so an interrupted and resumed run computes exactly
+what an uninterrupted one does.
+
+Under ``jax.distributed.initialize`` every process calls `train` with the same arguments; the mesh
+spans all processes' devices, inputs are placed shard by shard (`winjax.ppo.sharding.put_global`),
+metrics are read back replicated, every process takes part in the orbax checkpoint (each writing its
+own shards), the processes agree on when to stop (process 0's decision is broadcast), and only
+process 0 writes the records, shows progress and prints.
 """
 
 from __future__ import annotations
@@ -31,7 +37,18 @@ from winjax.ppo import records
 from winjax.ppo.config import HParams, PPOConfig, stack_hparams
 from winjax.ppo.demo import DemoSet
 from winjax.ppo.evaluation import EvalMetrics, evaluate
-from winjax.ppo.sharding import carry_shardings, check_divisible, make_mesh, replicated
+from winjax.ppo.sharding import (
+    ENV_AXIS,
+    SEED_AXIS,
+    carry_shardings,
+    check_divisible,
+    check_processes,
+    is_primary,
+    make_mesh,
+    put_global,
+    replicated,
+    to_host,
+)
 from winjax.ppo.train import PPO, Carry, LearnerState, UpdateMetrics, make_ppo
 
 
@@ -101,7 +118,7 @@ class RunResult:
         updates: updates done.
         env_steps: env steps per seed.
         out_dir: where files and checkpoints went (None: nowhere).
-        compile_s: seconds spent compiling the chunk program(s) in this session.
+        compile_s: seconds spent compiling the chunk and eval programs in this session.
         wall_s: seconds of this session's training loop (compiles excluded).
     """
 
@@ -228,6 +245,7 @@ def train(
     resume: bool = False,
     progress: bool = True,
     devices: Sequence[jax.Device] | None = None,
+    split: str = "env",
     checkpoint_every: int = 1,
     max_to_keep: int = 2,
     tensorboard: bool = True,
@@ -251,7 +269,9 @@ def train(
         budget: limits (default: ``config.num_updates`` updates).
         resume: continue from ``out_dir``'s latest checkpoint (a fresh start if it has none).
         progress: show a tqdm bar.
-        devices: devices for the env-axis mesh (default: all).
+        devices: devices for the mesh (default: all, of every process).
+        split: what the mesh splits: ``"env"`` (each seed's envs, gradients all-reduced) or ``"seed"``
+            (whole seeds per device, no communication inside a chunk; ``seeds`` must divide).
         checkpoint_every: chunks between checkpoints (the last chunk is always saved).
         max_to_keep: checkpoints kept.
         tensorboard: write TensorBoard events when ``tensorboardX`` is importable.
@@ -263,7 +283,8 @@ def train(
 
     Raises:
         ValueError: ``out_dir`` already holds a checkpoint and ``resume`` is False, the checkpoint was
-            written with other settings, or the envs do not split over the devices.
+            written with other settings, the envs (seeds) do not split over the devices, or in a
+            multi-process run the devices do not span every process.
     """
     stop = StopCriteria() if stop is None else stop
     budget = Budget() if budget is None else budget
@@ -276,7 +297,9 @@ def train(
 
     hp = seed_hparams(hparams, seeds)
     n_seeds = int(np.shape(hp.policy_lr)[0])
-    signature = (id(env), config, id(demos), n_seeds, tuple(devices or ()), eval_episodes, eval_steps)
+    if split not in ("env", "seed"):
+        raise ValueError(f"split must be 'env' or 'seed', got {split!r}")
+    signature = (id(env), config, id(demos), n_seeds, tuple(devices or ()), split, eval_episodes, eval_steps)
     if programs is not None and programs.signature == signature:
         ppo = programs.ppo
     else:
@@ -285,8 +308,11 @@ def train(
             programs.signature, programs.ppo = signature, ppo
             programs.chunks.clear()
             programs.eval_program = None
-    mesh = make_mesh(devices)
-    check_divisible(config.num_envs, mesh)
+    mesh = make_mesh(devices, SEED_AXIS if split == "seed" else ENV_AXIS)
+    check_divisible(config.num_envs, mesh, n_seeds)
+    check_processes(mesh)
+    multi = jax.process_count() > 1
+    primary = is_primary()
     rep = replicated(mesh)
 
     key_init, key_eval = jax.random.split(key)
@@ -294,7 +320,8 @@ def train(
     init_fn = jax.vmap(ppo.init)
     abstract = jax.eval_shape(init_fn, seed_keys, hp)
     shardings = carry_shardings(abstract, mesh)
-    hp = jax.device_put(hp, rep)
+    # Host values every process computes alike, placed shard by shard (no whole-array transfer).
+    hp = put_global(hp, rep)
 
     run_settings = {"eval_every": eval_every, "eval_episodes": eval_episodes, "eval_steps": eval_steps}
     meta_static = {
@@ -333,10 +360,12 @@ def train(
         history = state.meta["history"]
         driver = state.meta["driver"]
     else:
-        if resume and out_dir is not None:
+        if resume and out_dir is not None and primary:
             print(f"winjax: no checkpoint in {out_dir} yet: starting a fresh run", file=sys.stderr)
-        carry = jax.jit(lambda k, h: _strip_weak(init_fn(k, h)), out_shardings=shardings)(seed_keys, hp)
-        eval_keys = jax.device_put(jax.random.split(key_eval, eval_episodes), rep)
+        carry = jax.jit(lambda k, h: _strip_weak(init_fn(k, h)), out_shardings=shardings)(
+            put_global(seed_keys, rep), hp
+        )
+        eval_keys = put_global(jax.random.split(key_eval, eval_episodes), rep)
 
     def chunk(carry: Carry, hp: HParams, length: int):
         def one_seed(c: Carry, h: HParams):
@@ -369,16 +398,30 @@ def train(
     def abstract_with(sh):
         return jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, sh)
 
-    eval_program = programs.eval_program if programs is not None else None
-    if eval_program is None:
-        eval_program = jax.jit(
-            jax.vmap(lambda learner, keys: evaluate(ppo, learner, keys, eval_steps), (0, None))
+    @functools.cache
+    def eval_program():
+        """Compiled ahead, on first use, so that its compile stays out of the first eval's clock."""
+        nonlocal compile_s
+        if programs is not None and programs.eval_program is not None:
+            return programs.eval_program
+        t0 = time.perf_counter()
+        compiled = (
+            jax.jit(
+                jax.vmap(lambda learner, keys: evaluate(ppo, learner, keys, eval_steps), (0, None)),
+                out_shardings=rep,  # every process reads the whole result
+            )
+            .lower(carry.learner, eval_keys)
+            .compile()
         )
+        compile_s += time.perf_counter() - t0
         if programs is not None:
-            programs.eval_program = eval_program
+            programs.eval_program = compiled
+        return compiled
 
-    files = None if out_dir is None else records.RunFiles(out_dir, history, tensorboard=tensorboard)
-    bar = _progress_bar(progress, max_updates, driver["updates"])
+    files = None
+    if out_dir is not None and primary:
+        files = records.RunFiles(out_dir, history, tensorboard=tensorboard)
+    bar = _progress_bar(progress and primary, max_updates, driver["updates"])
     per_update = config.env_steps_per_update
     loop_s = 0.0
     saved_at = latest
@@ -404,18 +447,21 @@ def train(
                     reason = "budget"
                 elif interrupt.requested:
                     reason = "interrupted"
+                if multi:  # the clocks and Ctrl-Cs of processes differ: all follow process 0
+                    reason = _agree(reason)
                 if reason is not None:
                     driver["stop_reason"] = reason
                     break
 
                 length = min(eval_every, max_updates - driver["updates"])
                 program = chunk_program(length)
+                evaluate_now = eval_program()
                 t0 = time.perf_counter()
                 carry, metrics = program(carry, hp)
-                metrics: UpdateMetrics = jax.device_get(metrics)
+                metrics: UpdateMetrics = to_host(metrics)
                 chunk_s = time.perf_counter() - t0
                 t1 = time.perf_counter()
-                ev: EvalMetrics = jax.device_get(eval_program(carry.learner, eval_keys))
+                ev: EvalMetrics = to_host(evaluate_now(carry.learner, eval_keys))
                 eval_s = time.perf_counter() - t1
 
                 first = driver["updates"]
@@ -443,7 +489,7 @@ def train(
                 loop_s += chunk_s + eval_s
 
                 bad = int(np.sum(metrics.nonfinite_rows))
-                if bad:
+                if bad and primary:
                     _write(
                         bar,
                         f"winjax: warning: updates {first}-{done - 1}: {bad} rollout rows had a non-finite "
@@ -482,6 +528,17 @@ def train(
         compile_s=compile_s,
         wall_s=loop_s,
     )
+
+
+_REASONS = (None, "threshold", "budget", "interrupted")
+
+
+def _agree(reason: str | None) -> str | None:
+    """Process 0's stop decision, in every process (a collective: all processes call it together)."""
+    from jax.experimental import multihost_utils
+
+    code = multihost_utils.broadcast_one_to_all(np.int32(_REASONS.index(reason)))
+    return _REASONS[int(code)]
 
 
 def _check_same_run(saved: dict, current: dict, out_dir: str) -> None:
