@@ -41,8 +41,9 @@ def test_every_agent_is_timed_and_none_is_dropped(quick):
 
 def test_groups_share_one_compiled_program(quick):
     p, r, _, _ = quick
-    groups = r["winjax"]["groups"]
-    assert len(groups) == -(-p.agents // p.max_agents) >= 2
+    groups = [g for g in r["winjax"]["groups"] if g["strategy"] == "paper"]
+    paper_agents = sum(1 for s in p.settings() if s.strategy == "paper") * p.seeds
+    assert len(groups) == -(-paper_agents // p.max_agents) >= 2
     assert groups[0]["compile_s"] > 0 and all(g["compile_s"] == 0 for g in groups[1:])
 
 
@@ -77,10 +78,27 @@ def test_plots_are_written_and_not_blank(quick):
     import imageio.v2 as imageio
 
     _, r, out, _ = quick
-    assert len(r["plots"]) == 3
+    names = sorted(os.path.basename(x) for x in r["plots"])
+    # One N only: no speed-up-vs-N plot.
+    assert names == [f"convergence_cpu-quick_{k}.png" for k in ("curves", "demo_diagnostics", "per_demo")]
     for path in r["plots"]:
         img = np.asarray(imageio.imread(path))
         assert img.std() > 5, f"{path} looks blank"
+
+
+def test_strategies_are_compared_with_m1_and_paper(quick):
+    p, r, _, lines = quick
+    strat = r["analysis"]["strategies"]["success"]
+    assert set(strat) == {"paper N2", "recompute+dapg N2"}
+    other = strat["recompute+dapg N2"]
+    assert "vs_paper" in other and "vs_paper" not in strat["paper N2"]
+    assert set(other["per_demo"]) == {"0", "1"} or set(other["per_demo"]) == {0, 1}
+    assert sum(other["counts_vs_M1"].values()) == len(p.demos)
+    # One program per strategy: the recompute+dapg group compiled its own.
+    groups = r["winjax"]["groups"]
+    assert [g["strategy"] for g in groups] == ["paper", "paper", "recompute+dapg"]
+    assert groups[2]["compile_s"] > 0
+    assert "strategies (M2 runs pooled" in lines[-1]
 
 
 def test_report_and_peers(quick):

@@ -69,14 +69,19 @@ class Criteria:
 
 @dataclasses.dataclass(frozen=True)
 class Setting:
-    """One arm of the experiment: M1 (``demo`` None) or M2 with demonstration ``demo`` and N updates."""
+    """One arm of the experiment: M1 (``demo`` None) or M2 with demonstration ``demo``, N updates and a
+    demo strategy (`winjax.ppo.demo.STRATEGIES`; ``paper`` is the seed paper's method)."""
 
     demo: int | None
     n: int
+    strategy: str = "paper"
 
     @property
     def name(self) -> str:
-        return "M1" if self.demo is None else f"M2 d{self.demo} N{self.n}"
+        if self.demo is None:
+            return "M1"
+        tail = "" if self.strategy == "paper" else f" {self.strategy}"
+        return f"M2 d{self.demo} N{self.n}{tail}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +100,7 @@ class ConvergencePreset:
         brax: run brax's PPO on the same env, same batch shape, for ``brax_budget_updates`` updates.
         pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
+        strategies: demo strategies compared (one compiled program each; M1 runs with the first).
     """
 
     name: str
@@ -115,10 +121,11 @@ class ConvergencePreset:
     brax_budget_updates: int | None = None
     pybullet_budget_s: float | None = None
     paper_seed0: bool = False
+    strategies: tuple[str, ...] = ("paper",)
 
     def settings(self) -> list[Setting]:
-        out = [Setting(None, 0)]
-        out += [Setting(d, n) for d in self.demos for n in self.n_values]
+        out = [Setting(None, 0, self.strategies[0])]
+        out += [Setting(d, n, st) for st in self.strategies for d in self.demos for n in self.n_values]
         return out
 
     @property
@@ -140,7 +147,8 @@ def _cpu_quick() -> ConvergencePreset:
     crit = Criteria(eval_every=2, eval_episodes=2, patience=1)
     return ConvergencePreset(
         "cpu-quick",
-        "the whole pipeline in minutes on a 2-core CPU (2 seeds x {M1, 2 demos} x N 2; no convergence)",
+        "the whole pipeline in minutes on a 2-core CPU (2 seeds x {M1, 2 demos x 2 strategies} x N 2; "
+        "no convergence)",
         env,
         ppo,
         hp,
@@ -152,6 +160,7 @@ def _cpu_quick() -> ConvergencePreset:
         max_agents=4,
         brax=True,
         brax_budget_updates=4,
+        strategies=("paper", "recompute+dapg"),
     )
 
 
@@ -249,7 +258,27 @@ def _full() -> ConvergencePreset:
     )
 
 
-PRESETS = {"cpu-quick": _cpu_quick, "cpu": _cpu, "paper": _paper, "full": _full}
+def _strategies() -> ConvergencePreset:
+    return ConvergencePreset(
+        "strategies",
+        "issue 7: the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
+        "10 seeds x ten demonstrations, N = 20",
+        _gpu_env(),
+        _gpu_ppo(128, 400, 256),
+        _gpu_hp(),
+        Criteria(eval_every=10, eval_episodes=32, patience=2),
+        seeds=10,
+        demos=tuple(range(10)),
+        n_values=(20,),
+        budget_updates=400,
+        max_agents=110,
+        solo=False,
+        brax=False,
+        strategies=("paper", "recompute", "recompute+dapg", "paper+sil", "paper+reset"),
+    )
+
+
+PRESETS = {"cpu-quick": _cpu_quick, "cpu": _cpu, "paper": _paper, "full": _full, "strategies": _strategies}
 
 
 def preset(name: str) -> ConvergencePreset:
@@ -390,32 +419,50 @@ def warp_sized(p: ConvergencePreset) -> EnvConfig:
     return dataclasses.replace(e, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
 
 
-def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=print) -> dict:
-    """Trains every agent of the preset; per agent its curves, and per group its clock and compile."""
+def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=print, on_group=None) -> dict:
+    """Trains every agent of the preset; per agent its curves, and per group its clock and compile.
+
+    Agents of one strategy share one compiled program (groups of at most ``max_agents``, the last one
+    padded); ``on_group(partial_run)`` is called after each group, e.g. to write partial results.
+    """
     from winjax.env import make_env
     from winjax.ppo.driver import ProgramCache
 
     env = make_env(warp_sized(p))
-    programs = ProgramCache()
     settings = p.settings()
     demos = load_demos(p, env)
     agents = [(s, k) for s in settings for k in range(p.seeds)]
     hps = agent_hparams(p, [s for s, _ in agents])
-    groups = []
+    run = {"env": env, "settings": settings, "agents": agents, "groups": []}
     size = min(p.max_agents, len(agents))
-    for start in range(0, len(agents), size):
-        chunk, real = _pad(hps[start : start + size], size)
-        log(f"winjax: agents {start}-{start + real - 1} of {len(agents)} ({size} per program)")
-        g = run_group(env, p, chunk, demos, seed + start, progress, programs, log)
-        g["agents"] = list(range(start, start + real))
-        g["curves"] = {k: (v[:real] if v.ndim == 2 else v) for k, v in g["curves"].items()}
-        g["update_rows"] = [r for r in g["update_rows"] if r["seed"] < real]
-        groups.append(g)
-        log(
-            f"winjax: group done in {g['total_s']:.1f}s (compile {g['compile_s']:.1f}s), "
-            f"{g['updates']} updates, {g['env_steps_per_s']:,.0f} env steps/s, stop: {g['stop_reason']}"
-        )
-    return {"env": env, "settings": settings, "agents": agents, "groups": groups}
+    for strategy in p.strategies:
+        ids = [i for i, (s, _) in enumerate(agents) if s.strategy == strategy]
+        if not ids:
+            continue
+        ppo = dataclasses.replace(p.ppo, demo_strategy=strategy)
+        programs = ProgramCache()
+        size = min(p.max_agents, len(ids))
+        for start in range(0, len(ids), size):
+            members = ids[start : start + size]
+            chunk, real = _pad([hps[i] for i in members], size)
+            log(
+                f"winjax: {strategy}: agents {members[0]}-{members[-1]} of {len(agents)} ({size} per program)"
+            )
+            g = run_group(
+                env, dataclasses.replace(p, ppo=ppo), chunk, demos, seed + members[0], progress, programs, log
+            )
+            g["agents"] = members
+            g["strategy"] = strategy
+            g["curves"] = {k: (v[:real] if v.ndim == 2 else v) for k, v in g["curves"].items()}
+            g["update_rows"] = [r for r in g["update_rows"] if r["seed"] < real]
+            run["groups"].append(g)
+            log(
+                f"winjax: group done in {g['total_s']:.1f}s (compile {g['compile_s']:.1f}s), "
+                f"{g['updates']} updates, {g['env_steps_per_s']:,.0f} env steps/s, stop: {g['stop_reason']}"
+            )
+            if on_group is not None:
+                on_group(run)
+    return run
 
 
 def agent_times(p: ConvergencePreset, run: dict) -> list[dict]:
@@ -457,6 +504,7 @@ def agent_times(p: ConvergencePreset, run: dict) -> list[dict]:
                     "setting": setting.name,
                     "demo": setting.demo,
                     "n": setting.n,
+                    "strategy": setting.strategy,
                     "seed": seed,
                     "times": times,
                 }
@@ -473,6 +521,39 @@ def _censored(rows: list[dict], crit: str, unit: str) -> stats.Censored:
         [r["times"][crit][unit] if r["times"][crit]["reached"] else None for r in rows],
         [r["times"][crit][unit] for r in rows],
     )
+
+
+def _strategy_summary(times: list[dict], crit: str, unit: str, base: stats.Censored) -> dict:
+    """Per demo strategy and N: all its M2 runs pooled over demonstrations, against M1 and ``paper``.
+
+    Also the per-demonstration verdicts against M1 (how many demonstrations make it faster, on par,
+    slower) and against ``paper`` with the same demonstration and N.
+    """
+    m2 = [r for r in times if r["demo"] is not None]
+    out = {}
+    for st in sorted({r["strategy"] for r in m2}):
+        for n in sorted({r["n"] for r in m2 if r["strategy"] == st}):
+            rows = [r for r in m2 if r["strategy"] == st and r["n"] == n]
+            pooled = _censored(rows, crit, unit)
+            entry = {"summary": stats.summarize(pooled), "vs_M1": stats.speedup(base, pooled)}
+            paper = [r for r in m2 if r["strategy"] == "paper" and r["n"] == n]
+            if st != "paper" and paper:
+                entry["vs_paper"] = stats.speedup(_censored(paper, crit, unit), pooled)
+            per_demo = {}
+            for d in sorted({r["demo"] for r in rows}):
+                mine = _censored([r for r in rows if r["demo"] == d], crit, unit)
+                v = {"vs_M1": stats.verdict(stats.speedup(base, mine)["ci"])}
+                theirs = [r for r in paper if r["demo"] == d]
+                if st != "paper" and theirs:
+                    v["vs_paper"] = stats.verdict(stats.speedup(_censored(theirs, crit, unit), mine)["ci"])
+                per_demo[d] = v
+            entry["per_demo"] = per_demo
+            entry["counts_vs_M1"] = {
+                k: sum(1 for v in per_demo.values() if v["vs_M1"] == k)
+                for k in ("faster", "on par", "slower")
+            }
+            out[f"{st} N{n}"] = entry
+    return out
 
 
 def analyse(p: ConvergencePreset, times: list[dict], unit: str = "env_steps") -> dict:
@@ -500,6 +581,7 @@ def analyse(p: ConvergencePreset, times: list[dict], unit: str = "env_steps") ->
             if "verdict" in entry:
                 counts[entry["verdict"]] = counts.get(entry["verdict"], 0) + 1
         out["verdicts"][name] = counts
+        out.setdefault("strategies", {})[name] = _strategy_summary(times, name, unit, base)
         if p.paper_seed0:
             # The paper's protocol: one run per setting; faster/slower by at least one eval interval.
             seed0 = {r["setting"]: r for r in times if r["seed"] == 0}
@@ -691,11 +773,11 @@ def report(p: ConvergencePreset, results: dict) -> str:
     for crit, per in a["settings"].items():
         lines.append(f"\n## time to threshold '{crit}' in {a['unit']} (IQM / median with 95% CI; censored)")
         lines.append(
-            f"{'setting':<16} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
+            f"{'setting':<26} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
         )
         for setting, e in per.items():
             s = e["summary"]
-            row = f"{setting:<16} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
+            row = f"{setting:<26} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
             if "speedup_iqm" in e:
                 sp = e["speedup_iqm"]
                 row += f" {sp['ratio']:6.2f} [{sp['ci'][0]:.2f}, {sp['ci'][1]:.2f}] {e['p_improvement']['p']:>8.2f}"
@@ -703,6 +785,17 @@ def report(p: ConvergencePreset, results: dict) -> str:
             lines.append(row)
         if a["verdicts"].get(crit):
             lines.append(f"verdicts over seeds: {a['verdicts'][crit]}")
+        strat = a.get("strategies", {}).get(crit, {})
+        if len({k.rsplit(" N", 1)[0] for k in strat}) > 1:
+            lines.append("strategies (M2 runs pooled over demonstrations; speed-up = IQM ratio, 95% CI):")
+            for k, e in strat.items():
+                sp = e["vs_M1"]
+                row = f"  {k:<24} vs M1 {sp['ratio']:5.2f} [{sp['ci'][0]:.2f}, {sp['ci'][1]:.2f}]"
+                if "vs_paper" in e:
+                    sq = e["vs_paper"]
+                    row += f"  vs paper {sq['ratio']:5.2f} [{sq['ci'][0]:.2f}, {sq['ci'][1]:.2f}]"
+                row += f"  per demo vs M1 {e['counts_vs_M1']}"
+                lines.append(row)
         if crit in a.get("seed0", {}):
             lines.append(f"the paper's one-seed protocol (seed 0): {a['seed0'][crit]['counts']}")
     w = results["winjax"]
@@ -799,7 +892,24 @@ def run(
     t0 = time.perf_counter()
     if p.solo:
         results["solo"] = run_solo(p, seed, progress, log)
-    w = run_winjax(p, seed, progress, log)
+
+    def partial(w):
+        if out_dir:
+            t = agent_times(p, w)
+            done = {r["setting"] for r in t}
+            write_json(
+                os.path.join(out_dir, f"convergence_{p.name}.partial.json"),
+                _finite(
+                    dict(
+                        results,
+                        agents=t,
+                        settings_done=sorted(done),
+                        analysis=analyse(p, t) if "M1" in done else None,
+                    )
+                ),
+            )
+
+    w = run_winjax(p, seed, progress, log, on_group=partial)
     times = agent_times(p, w)
     groups = w["groups"]
     n_steps = sum(g["updates"] * p.ppo.env_steps_per_update * len(g["agents"]) for g in groups)
@@ -812,7 +922,18 @@ def run(
         "total_s": sum(g["total_s"] for g in groups),
         "env_steps_per_s": n_steps / run_s if run_s else math.nan,
         "groups": [
-            {k: g[k] for k in ("agents", "compile_s", "total_s", "updates", "stop_reason", "env_steps_per_s")}
+            {
+                k: g[k]
+                for k in (
+                    "agents",
+                    "strategy",
+                    "compile_s",
+                    "total_s",
+                    "updates",
+                    "stop_reason",
+                    "env_steps_per_s",
+                )
+            }
             for g in groups
         ],
     }
@@ -838,6 +959,9 @@ def run(
 
         os.makedirs(out_dir, exist_ok=True)
         write_json(os.path.join(out_dir, f"convergence_{p.name}.json"), results)
+        partial_path = os.path.join(out_dir, f"convergence_{p.name}.partial.json")
+        if os.path.exists(partial_path):
+            os.remove(partial_path)
         results["plots"] = plots.plot_all(results, out_dir, p.name)
     log(report(p, results))
     return results
@@ -903,7 +1027,19 @@ def _setting_curves(w: dict, p: ConvergencePreset) -> dict:
 
 def _demo_diagnostics(w: dict) -> dict:
     """Per setting: the learner's demo-row statistics over the updates where demos were active."""
-    keys = ("demo_ratio", "demo_clip_frac", "demo_abs_adv", "demo_abs_adv_raw")
+    keys = (
+        "demo_ratio",
+        "demo_clip_frac",
+        "demo_abs_adv",
+        "demo_abs_adv_raw",
+        "demo_adv_mean",
+        "demo_adv_raw_mean",
+        "demo_ratio_q10",
+        "demo_ratio_q50",
+        "demo_ratio_q90",
+        "demo_clip_frac_start",
+        "demo_grad_share",
+    )
     out = {}
     for g in w["groups"]:
         for r in g["update_rows"]:

@@ -17,12 +17,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-_M2 = re.compile(r"M2 d(\d+) N(\d+)")
+_M2 = re.compile(r"M2 d(\d+) N(\d+)(?: (\S+))?")
 
 
-def _parse(setting: str) -> tuple[int, int] | None:
+def _parse(setting: str) -> tuple[int, int, str] | None:
+    """``(demo, N, strategy)`` of an M2 setting's name; None for M1."""
     m = _M2.fullmatch(setting)
-    return (int(m.group(1)), int(m.group(2))) if m else None
+    return (int(m.group(1)), int(m.group(2)), m.group(3) or "paper") if m else None
 
 
 def plot_curves(results: dict, path: str) -> str:
@@ -32,9 +33,10 @@ def plot_curves(results: dict, path: str) -> str:
     settings = list(c["settings"])
     m2 = [s for s in settings if s != "M1"]
     # One line per N (demos pooled by averaging their means) keeps many settings readable.
-    by_n: dict[int, list[str]] = {}
+    by_n: dict[tuple, list[str]] = {}
     for s in m2:
-        by_n.setdefault(_parse(s)[1], []).append(s)
+        d, n, st = _parse(s)
+        by_n.setdefault((st, n), []).append(s)
     colors = plt.cm.viridis(np.linspace(0.15, 0.85, max(len(by_n), 1)))
     for ax, key, label in (
         (axes[0], "success_rate", "success rate"),
@@ -48,7 +50,8 @@ def plot_curves(results: dict, path: str) -> str:
             def arr(k, key=key, names=names):
                 return np.nanmean([np.asarray(c["settings"][s][key][k], float) for s in names], axis=0)
 
-            ax.plot(x, arr("mean"), color=color, lw=1.5, label=f"M2 N={n} ({len(names)} demos)")
+            st, nn = n
+            ax.plot(x, arr("mean"), color=color, lw=1.5, label=f"M2 {st} N={nn} ({len(names)} demos)")
             ax.fill_between(x, arr("low"), arr("high"), color=color, alpha=0.12)
         ax.set_xlabel("env steps per agent")
         ax.set_ylabel(label)
@@ -76,14 +79,15 @@ def plot_per_demo(results: dict, path: str, crit: str = "success") -> str | None
     if not m2:
         return None
     unit = results["analysis"]["unit"]
-    ns = sorted({_parse(s)[1] for s in m2})
+    ns = sorted({(_parse(s)[2], _parse(s)[1]) for s in m2})
     demos = sorted({_parse(s)[0] for s in m2})
     fig, ax = plt.subplots(figsize=(max(6, len(demos) * 0.8), 4))
     width = 0.8 / len(ns)
-    for j, n in enumerate(ns):
+    names = {(_parse(s)[2], _parse(s)[1], _parse(s)[0]): s for s in m2}
+    for j, (st, n) in enumerate(ns):
         xs, ys, lo, hi = [], [], [], []
         for i, d in enumerate(demos):
-            e = m2.get(f"M2 d{d} N{n}")
+            e = m2.get(names.get((st, n, d), ""))
             if e is None:
                 continue
             s = e["summary"]
@@ -91,7 +95,7 @@ def plot_per_demo(results: dict, path: str, crit: str = "success") -> str | None
             ys.append(s["iqm"])
             lo.append(s["iqm"] - (s["iqm_ci"][0] if s["iqm_ci"][0] is not None else s["iqm"]))
             hi.append((s["iqm_ci"][1] if s["iqm_ci"][1] is not None else s["iqm"]) - s["iqm"])
-        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", capsize=3, label=f"N={n}")
+        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", capsize=3, label=f"{st} N={n}")
     m1 = per["M1"]["summary"]
     ax.axhline(m1["iqm"], color="k", lw=1.5, label="M1 IQM")
     if m1["iqm_ci"][0] is not None:
@@ -108,8 +112,8 @@ def plot_per_demo(results: dict, path: str, crit: str = "success") -> str | None
 
 
 def plot_speedup_vs_n(results: dict, path: str, crit: str = "success") -> str | None:
-    per = {s: e for s, e in _summaries(results, crit).items() if _parse(s)}
-    if not per:
+    per = {s: e for s, e in _summaries(results, crit).items() if _parse(s) and _parse(s)[2] == "paper"}
+    if len({_parse(s)[1] for s in per}) < 2:
         return None
     fig, ax = plt.subplots(figsize=(6, 4))
     demos = sorted({_parse(s)[0] for s in per})
@@ -133,9 +137,61 @@ def plot_speedup_vs_n(results: dict, path: str, crit: str = "success") -> str | 
     return path
 
 
+def plot_diagnostics(results: dict, path: str) -> str | None:
+    """The learner's view of the demo rows while demos are active, averaged over a strategy's settings:
+    importance ratios (quantiles), clipped fraction, advantages before and after normalisation, and
+    the share of the policy gradient that comes from demo rows."""
+    diag = results.get("demo_diagnostics") or {}
+    if not diag:
+        return None
+    panels = (
+        ("ratio π/μ (q10, q50, q90)", ("demo_ratio_q10", "demo_ratio_q50", "demo_ratio_q90"), "log"),
+        ("clipped fraction at update start", ("demo_clip_frac_start",), "linear"),
+        ("mean advantage: raw (dashed), normalised", ("demo_adv_raw_mean", "demo_adv_mean"), "symlog"),
+        ("share of policy gradient from demo rows", ("demo_grad_share",), "linear"),
+    )
+    by_strategy: dict[str, list[dict]] = {}
+    for setting, d in diag.items():
+        parsed = _parse(setting)
+        if parsed:
+            by_strategy.setdefault(parsed[2], []).append(d)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4))
+    colors = plt.cm.tab10(np.arange(len(by_strategy)))
+    for color, (st, ds) in zip(colors, sorted(by_strategy.items()), strict=False):
+        for ax, (title, keys, scale) in zip(axes, panels, strict=True):
+            for k, style in zip(keys, ("--", "-", ":"), strict=False):
+                ys = [np.asarray(d.get(k) or [], float) for d in ds]
+                us = [np.asarray(d["update"], float) for d in ds]
+                if not any(len(y) for y in ys):
+                    continue
+                grid = np.unique(np.concatenate(us))
+                mean = np.nanmean(
+                    [
+                        np.interp(grid, u, y, left=np.nan, right=np.nan)
+                        for u, y in zip(us, ys, strict=True)
+                        if len(y)
+                    ],
+                    axis=0,
+                )
+                ax.plot(grid, mean, style, color=color, label=st if k == keys[-1] else None)
+            ax.set_title(title, fontsize=9)
+            ax.set_yscale(scale)
+            ax.set_xlabel("update")
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def plot_all(results: dict, out_dir: str, name: str) -> list[str]:
     paths = [plot_curves(results, os.path.join(out_dir, f"convergence_{name}_curves.png"))]
-    for fn, suffix in ((plot_per_demo, "per_demo"), (plot_speedup_vs_n, "speedup_vs_n")):
+    for fn, suffix in (
+        (plot_per_demo, "per_demo"),
+        (plot_speedup_vs_n, "speedup_vs_n"),
+        (plot_diagnostics, "demo_diagnostics"),
+    ):
         p = fn(results, os.path.join(out_dir, f"convergence_{name}_{suffix}.png"))
         if p:
             paths.append(p)
