@@ -20,7 +20,8 @@ def quick(tmp_path_factory):
 
 def test_every_agent_is_timed_and_none_is_dropped(quick):
     p, r, _, _ = quick
-    assert len(r["agents"]) == p.agents == p.seeds * (1 + len(p.demos) * len(p.n_values))
+    arms = 1 + len(p.strategies) * len(p.demos) * len(p.n_values)
+    assert len(r["agents"]) == p.agents == p.seeds * arms
     for setting in p.settings():
         rows = [a for a in r["agents"] if a["setting"] == setting.name]
         assert sorted(a["seed"] for a in rows) == list(range(p.seeds))

@@ -6,6 +6,10 @@ import importlib.metadata
 import os
 
 CPU_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+# On 2-core machines two XLA:CPU pool threads were seen deadlocked inside batched LAPACK QR kernels (the
+# networks' orthogonal init, vmapped over agents) while the C backend's threads ran: single-threaded
+# Eigen ops avoid the shared pool. Costs little where the physics has threads of its own.
+CPU_EIGEN_FLAG = "--xla_cpu_multi_thread_eigen=false"
 
 
 def has_gpu_jax() -> bool:
@@ -25,6 +29,10 @@ def prepare_jax_runtime() -> None:
     only where no GPU plugin is installed, and only if the user has not set XLA_FLAGS's choice already.
     """
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_use_fusion_emitters" not in flags and not has_gpu_jax():
-        os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAG}".strip()
+    if not has_gpu_jax():
+        if "xla_cpu_use_fusion_emitters" not in flags:
+            flags = f"{flags} {CPU_XLA_FLAG}".strip()
+        if "xla_cpu_multi_thread_eigen" not in flags:
+            flags = f"{flags} {CPU_EIGEN_FLAG}".strip()
+        os.environ["XLA_FLAGS"] = flags
     os.environ.setdefault("MUJOCO_GL", "egl")
