@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +50,7 @@ class _Host:
         self.nthread = nthread
         self.datas = [mujoco.MjData(mj_model) for _ in range(nthread)]
         self.pool = rollout.Rollout(nthread=nthread) if nthread > 1 else None
+        self.lock = threading.Lock()
         nstate = mujoco.mj_stateSize(mj_model, _STATE_SPEC)
         if nstate != 1 + mj_model.nq + mj_model.nv:
             raise NotImplementedError(
@@ -56,6 +58,12 @@ class _Host:
             )
 
     def __call__(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        # XLA:CPU may run two callbacks of one program at once (independent ops run concurrently); the
+        # rollout pool and the MjData are not reentrant, and sharing them unguarded was seen to hang.
+        with self.lock:
+            return self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+
+    def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
         m = self.model
         time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat = map(
             np.asarray, (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)

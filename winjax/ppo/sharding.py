@@ -125,6 +125,11 @@ def _put_leaf(x, sharding: NamedSharding):
     if _is_key(x):
         data = _put_leaf(jax.random.key_data(x), sharding)
         return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+    if jax.process_count() == 1:
+        # One process holds every shard: a plain transfer, no host round trip. Waiting on the host for
+        # a value here was seen to deadlock XLA:CPU while a C-backend callback was pending.
+        return jax.device_put(x, sharding)
+    jax.block_until_ready(x)  # waits with the GIL released, so pending host callbacks can run
     host = np.asarray(jax.device_get(x))
     return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
 
@@ -151,4 +156,7 @@ def _leaf_to_host(x):
 
 def to_host(tree):
     """NumPy values of a tree of (possibly multi-process) arrays; every process must call it alike."""
+    # Wait with the GIL released first: the C backend's host callbacks need it to finish the program,
+    # and converting a pending array to NumPy waits while holding it (a deadlock seen on XLA:CPU).
+    jax.block_until_ready(tree)
     return jax.tree.map(_leaf_to_host, tree)
