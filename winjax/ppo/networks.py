@@ -143,7 +143,15 @@ class Networks:
     obs_clip: float
 
     def init(self, key: jax.Array, init_log_std: jax.Array) -> Params:
-        """Initial parameters; the policy's log std is set to ``init_log_std`` (may be traced)."""
+        """Initial parameters; the policy's log std is set to ``init_log_std`` (may be traced).
+
+        Vmapped (over seeds), it runs one seed after another: a batched orthogonal init is a batched
+        LAPACK QR, and on a 2-core CPU two of those running at once deadlocked XLA:CPU's thread pool
+        (each waiting inside ``ParallelBatchMap`` for threads the other held).
+        """
+        return jax.custom_batching.sequential_vmap(self._init)(key, init_log_std)
+
+    def _init(self, key: jax.Array, init_log_std: jax.Array) -> Params:
         key_policy, key_value = jax.random.split(key)
         dummy = jnp.zeros((self.obs_size,), jnp.float32)
         policy = self.policy_net.init(key_policy, dummy)
