@@ -43,6 +43,8 @@ class MjxPhysics:
         mj_model = copy.deepcopy(mj_model)
         mj_model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         model = mjx.put_model(mj_model, impl=impl)
+        if impl == "warp":
+            model = _quiet_solver_iterations(model)
         sizes = {k: v for k, v in (warp_sizes or {}).items() if v is not None} if impl == "warp" else {}
         data0 = mjx.make_data(mj_model, impl=impl, **sizes)
         return cls(mj_model=mj_model, model=model, data0=data0, substeps=substeps, impl=impl)
@@ -71,3 +73,14 @@ class MjxPhysics:
         with jax.named_scope("physics/mjx_substeps"):
             state, _ = jax.lax.scan(substep, state, None, length=self.substeps)
         return state
+
+
+def _quiet_solver_iterations(model: mjx.Model) -> mjx.Model:
+    """MuJoCo Warp prints a notice each time the solver uses all its iterations, which winjax's small
+    fixed ``iterations`` and ``ls_iterations`` do by design (millions of lines in a GPU run); buffer overflows, which drop
+    contacts or constraints, still warn."""
+    from mujoco_warp import OverflowType
+
+    opt = model.opt._impl
+    quiet = int(opt.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    return model.replace(opt=model.opt.replace(_impl=opt.replace(warn_overflow=quiet)))
