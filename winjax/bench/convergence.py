@@ -166,9 +166,10 @@ def _cpu_quick() -> ConvergencePreset:
 
 def _cpu() -> ConvergencePreset:
     # The same-CPU comparison: winjax's C-MuJoCo path against brax and PyBullet + SB3, 10 minutes each.
+    # 128 envs: the quick preset's learner with the batch that reached the threshold in ~250 updates.
     env = _shaped_quick_env()
     ppo = PPOConfig(
-        num_envs=64,
+        num_envs=128,
         unroll_length=32,
         num_minibatches=4,
         num_epochs=4,
@@ -178,10 +179,10 @@ def _cpu() -> ConvergencePreset:
         demo_slot=256,
     )
     hp = HParams.create(policy_lr=1e-3, value_lr=1e-3, gamma=0.98, init_log_std=-0.5, demo_updates=20)
-    crit = Criteria(eval_every=10, eval_episodes=16, patience=2)
+    crit = Criteria(eval_every=10, eval_episodes=32, patience=2)
     return ConvergencePreset(
         "cpu",
-        "one agent on a 2-core CPU against brax and PyBullet + SB3, 10 minutes each",
+        "one M1 agent on a 2-core CPU against brax and PyBullet + SB3, 10 minutes each",
         env,
         ppo,
         hp,
