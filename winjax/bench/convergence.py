@@ -718,10 +718,11 @@ def run_pybullet(p: ConvergencePreset, log=print) -> dict:
         patience=c.patience,
         max_steps=p.env.max_steps,
     )
+    # The same definition as winjax's: the first eval from which the criterion holds `patience` evals.
+    evals = res.get("evals") or []
+    i = stats.first_sustained([e.get("success_rate") for e in evals], c.success_rate, c.patience)
     res["time_to_success"] = (
-        None
-        if res.get("time_to_threshold_s") is None
-        else {"env_steps": res["steps_to_threshold"], "wall_s": res["time_to_threshold_s"]}
+        None if i is None else {"env_steps": evals[i]["env_steps"], "wall_s": evals[i]["wall_s"]}
     )
     res["env_steps_per_s"] = res.get("train_steps_per_s")
     log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
