@@ -224,57 +224,49 @@ def _gpu_hp(**overrides) -> HParams:
     return HParams.create(**base)
 
 
-def _paper() -> ConvergencePreset:
-    return ConvergencePreset(
-        "paper",
-        "the paper's protocol: M1 and ten M2 agents (one demonstration each, N = 20), 10 seeds each; "
-        "seed 0 alone is the paper's one-agent-per-setting run",
-        _gpu_env(),
-        _gpu_ppo(128, 400, 256),
-        _gpu_hp(),
-        Criteria(eval_every=10, eval_episodes=32, patience=2),
+def _gpu_preset(name: str, description: str, **changes) -> ConvergencePreset:
+    """The GPU presets' shared set-up: MJX Warp, 128 envs per agent, 400 updates, 10 seeds x ten demos."""
+    fields = dict(
+        env=_gpu_env(),
+        ppo=_gpu_ppo(128, 400, 256),
+        hp=_gpu_hp(),
+        criteria=Criteria(eval_every=10, eval_episodes=32, patience=2),
         seeds=10,
         demos=tuple(range(10)),
         n_values=(20,),
         budget_updates=400,
         max_agents=110,
         paper_seed0=True,
+    )
+    fields.update(changes)
+    return ConvergencePreset(name, description, **fields)
+
+
+def _paper() -> ConvergencePreset:
+    return _gpu_preset(
+        "paper",
+        "the paper's protocol: M1 and ten M2 agents (one demonstration each, N = 20), 10 seeds each; "
+        "seed 0 alone is the paper's one-agent-per-setting run",
     )
 
 
 def _full() -> ConvergencePreset:
-    return ConvergencePreset(
+    return _gpu_preset(
         "full",
         "10 seeds x {M1, ten demonstrations} x N in {1, 5, 10, 20}: 410 agents on one GPU",
-        _gpu_env(),
-        _gpu_ppo(128, 400, 256),
-        _gpu_hp(),
-        Criteria(eval_every=10, eval_episodes=32, patience=2),
-        seeds=10,
-        demos=tuple(range(10)),
         n_values=(1, 5, 10, 20),
-        budget_updates=400,
         max_agents=205,
-        paper_seed0=True,
     )
 
 
 def _strategies() -> ConvergencePreset:
-    return ConvergencePreset(
+    return _gpu_preset(
         "strategies",
         "issue 7: the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
         "10 seeds x ten demonstrations, N = 20",
-        _gpu_env(),
-        _gpu_ppo(128, 400, 256),
-        _gpu_hp(),
-        Criteria(eval_every=10, eval_episodes=32, patience=2),
-        seeds=10,
-        demos=tuple(range(10)),
-        n_values=(20,),
-        budget_updates=400,
-        max_agents=110,
         solo=False,
         brax=False,
+        paper_seed0=False,
         strategies=("paper", "recompute", "recompute+dapg", "paper+sil", "paper+reset"),
     )
 
