@@ -130,11 +130,12 @@ class RunFiles:
 
 
 def plot_evals(evals: Sequence[dict], path: str, title: str = "") -> str:
-    """Plots the eval curve (rates and return against env steps, mean over seeds) to a PNG."""
-    import matplotlib
+    """Plots the eval curve (rates and return against env steps, mean over seeds) to a PNG.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Drawn on a bare `matplotlib.figure.Figure`: no pyplot figure is opened and the backend is left
+    alone, so training inside a notebook does not switch off its inline plots.
+    """
+    from matplotlib.figure import Figure
 
     steps = sorted({r["env_steps"] for r in evals})
 
@@ -145,7 +146,8 @@ def plot_evals(evals: Sequence[dict], path: str, title: str = "") -> str:
             out.append(np.mean(vals) if vals else np.nan)
         return np.array(out)
 
-    fig, (ax_rate, ax_ret) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig = Figure(figsize=(10, 3.6))
+    ax_rate, ax_ret = fig.subplots(1, 2)
     x = np.array(steps, float)
     for key, label in (
         ("success_rate", "success"),
@@ -167,5 +169,4 @@ def plot_evals(evals: Sequence[dict], path: str, title: str = "") -> str:
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=100)
-    plt.close(fig)
     return path
