@@ -756,9 +756,18 @@ def device_name() -> str:
     return f"{d.device_kind} x{jax.device_count()}"
 
 
+def _f2(v) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
+
+
 def _fmt_ci(x: dict, key: str) -> str:
+    """``value [low, high]``; one run has no interval (NaN, stored as None in the JSON)."""
+
+    def f(v):
+        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:,.0f}"
+
     lo, hi = x[key + "_ci"]
-    return f"{x[key]:,.0f} [{lo:,.0f}, {hi:,.0f}]"
+    return f"{f(x[key])} [{f(lo)}, {f(hi)}]"
 
 
 def report(p: ConvergencePreset, results: dict) -> str:
@@ -774,7 +783,7 @@ def report(p: ConvergencePreset, results: dict) -> str:
             row = f"{setting:<26} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
             if "speedup_iqm" in e:
                 sp = e["speedup_iqm"]
-                row += f" {sp['ratio']:6.2f} [{sp['ci'][0]:.2f}, {sp['ci'][1]:.2f}] {e['p_improvement']['p']:>8.2f}"
+                row += f" {_f2(sp['ratio']):>6} [{_f2(sp['ci'][0])}, {_f2(sp['ci'][1])}] {_f2(e['p_improvement']['p']):>8}"
                 row += f"  {e['verdict']}"
             lines.append(row)
         if a["verdicts"].get(crit):
@@ -784,10 +793,10 @@ def report(p: ConvergencePreset, results: dict) -> str:
             lines.append("strategies (M2 runs pooled over demonstrations; speed-up = IQM ratio, 95% CI):")
             for k, e in strat.items():
                 sp = e["vs_M1"]
-                row = f"  {k:<24} vs M1 {sp['ratio']:5.2f} [{sp['ci'][0]:.2f}, {sp['ci'][1]:.2f}]"
+                row = f"  {k:<24} vs M1 {_f2(sp['ratio']):>5} [{_f2(sp['ci'][0])}, {_f2(sp['ci'][1])}]"
                 if "vs_paper" in e:
                     sq = e["vs_paper"]
-                    row += f"  vs paper {sq['ratio']:5.2f} [{sq['ci'][0]:.2f}, {sq['ci'][1]:.2f}]"
+                    row += f"  vs paper {_f2(sq['ratio']):>5} [{_f2(sq['ci'][0])}, {_f2(sq['ci'][1])}]"
                 row += f"  per demo vs M1 {e['counts_vs_M1']}"
                 lines.append(row)
         if crit in a.get("seed0", {}):
