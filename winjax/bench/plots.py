@@ -12,10 +12,10 @@ import os
 import re
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import (
+    Figure,
+)  # drawn without pyplot: importing this never changes a notebook's backend
 
 _M2 = re.compile(r"M2 d(\d+) N(\d+)(?: (\S+))?")
 
@@ -29,7 +29,8 @@ def _parse(setting: str) -> tuple[int, int, str] | None:
 def plot_curves(results: dict, path: str) -> str:
     c = results["curves"]
     x = np.asarray(c["env_steps"], float)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig = Figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
     settings = list(c["settings"])
     m2 = [s for s in settings if s != "M1"]
     # One line per N (demos pooled by averaging their means) keeps many settings readable.
@@ -37,7 +38,7 @@ def plot_curves(results: dict, path: str) -> str:
     for s in m2:
         d, n, st = _parse(s)
         by_n.setdefault((st, n), []).append(s)
-    colors = plt.cm.viridis(np.linspace(0.15, 0.85, max(len(by_n), 1)))
+    colors = matplotlib.colormaps["viridis"](np.linspace(0.15, 0.85, max(len(by_n), 1)))
     for ax, key, label in (
         (axes[0], "success_rate", "success rate"),
         (axes[1], "task_return", "task return"),
@@ -65,7 +66,6 @@ def plot_curves(results: dict, path: str) -> str:
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -81,7 +81,8 @@ def plot_per_demo(results: dict, path: str, crit: str = "success") -> str | None
     unit = results["analysis"]["unit"]
     ns = sorted({(_parse(s)[2], _parse(s)[1]) for s in m2})
     demos = sorted({_parse(s)[0] for s in m2})
-    fig, ax = plt.subplots(figsize=(max(6, len(demos) * 0.8), 4))
+    fig = Figure(figsize=(max(6, len(demos) * 0.8), 4))
+    ax = fig.subplots()
     width = 0.8 / len(ns)
     names = {(_parse(s)[2], _parse(s)[1], _parse(s)[0]): s for s in m2}
     for j, (st, n) in enumerate(ns):
@@ -107,7 +108,6 @@ def plot_per_demo(results: dict, path: str, crit: str = "success") -> str | None
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -115,7 +115,8 @@ def plot_speedup_vs_n(results: dict, path: str, crit: str = "success") -> str | 
     per = {s: e for s, e in _summaries(results, crit).items() if _parse(s) and _parse(s)[2] == "paper"}
     if len({_parse(s)[1] for s in per}) < 2:
         return None
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     demos = sorted({_parse(s)[0] for s in per})
     for d in demos:
         rows = sorted((_parse(s)[1], e["speedup_iqm"]) for s, e in per.items() if _parse(s)[0] == d)
@@ -133,7 +134,6 @@ def plot_speedup_vs_n(results: dict, path: str, crit: str = "success") -> str | 
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -155,8 +155,9 @@ def plot_diagnostics(results: dict, path: str) -> str | None:
         parsed = _parse(setting)
         if parsed:
             by_strategy.setdefault(parsed[2], []).append(d)
-    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4))
-    colors = plt.cm.tab10(np.arange(len(by_strategy)))
+    fig = Figure(figsize=(4 * len(panels), 3.4))
+    axes = fig.subplots(1, len(panels))
+    colors = matplotlib.colormaps["tab10"](np.arange(len(by_strategy)))
     for color, (st, ds) in zip(colors, sorted(by_strategy.items()), strict=False):
         for ax, (title, keys, scale) in zip(axes, panels, strict=True):
             for k, style in zip(keys, ("--", "-", ":"), strict=False):
@@ -181,7 +182,6 @@ def plot_diagnostics(results: dict, path: str) -> str | None:
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
     return path
 
 
