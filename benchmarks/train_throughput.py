@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import os
 import sys
 import time
@@ -124,10 +123,9 @@ def bench_rollout(env, config, hp, updates_per_call: int, reps: int) -> dict:
 
 
 def bench_brax(env, config, hp, updates_per_call: int, max_steps: int) -> dict:
-    from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as brax_ppo
 
-    from winjax.env.brax_adapter import BraxWindowEnv, install_brax_jax_shim
+    from winjax.env.brax_adapter import BraxWindowEnv, brax_ppo_settings, install_brax_jax_shim
 
     install_brax_jax_shim()
     epoch_steps = config.env_steps_per_update * updates_per_call
@@ -137,31 +135,14 @@ def bench_brax(env, config, hp, updates_per_call: int, max_steps: int) -> dict:
         if "training/sps" in metrics:
             epochs.append((time.perf_counter(), float(metrics["training/sps"])))
 
-    network_factory = functools.partial(
-        ppo_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=config.policy_hidden,
-        value_hidden_layer_sizes=config.value_hidden,
-    )
     t = time.perf_counter()
     brax_ppo.train(
         environment=BraxWindowEnv(env),
         num_timesteps=3 * epoch_steps,
         num_evals=4,  # 3 training epochs of `updates_per_call` updates each; no eval rollouts
         run_evals=False,
-        num_envs=config.num_envs,
         episode_length=max_steps,
-        unroll_length=config.unroll_length,
-        batch_size=config.num_envs // config.num_minibatches,
-        num_minibatches=config.num_minibatches,
-        num_updates_per_batch=config.num_epochs,
-        normalize_observations=config.normalize_obs,
-        learning_rate=float(hp.policy_lr),
-        discounting=float(hp.gamma),
-        gae_lambda=float(hp.gae_lambda),
-        clipping_epsilon=float(hp.clip_eps),
-        entropy_cost=float(hp.ent_coef),
-        max_grad_norm=float(hp.max_grad_norm),
-        network_factory=network_factory,
+        **brax_ppo_settings(config, hp),
         progress_fn=progress,
         seed=0,
     )

@@ -615,12 +615,10 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     policy; its success rate is ``eval/episode_installed`` (the installation flag summed over each eval
     episode, which ends at installation). It is stopped at the same criterion as winjax.
     """
-    import functools
 
-    from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as brax_ppo
 
-    from winjax.env.brax_adapter import BraxWindowEnv, install_brax_jax_shim
+    from winjax.env.brax_adapter import BraxWindowEnv, brax_ppo_settings, install_brax_jax_shim
 
     install_brax_jax_shim()
     c, cfg, hp = p.criteria, p.ppo, p.hp
@@ -643,11 +641,6 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
         if streak[0] >= c.patience:
             raise _StopBrax
 
-    network_factory = functools.partial(
-        ppo_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=cfg.policy_hidden,
-        value_hidden_layer_sizes=cfg.value_hidden,
-    )
     stopped = False
     try:
         brax_ppo.train(
@@ -655,20 +648,8 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
             num_timesteps=updates * per_update,
             num_evals=max(2, updates // c.eval_every + 1),
             num_eval_envs=c.eval_episodes,
-            num_envs=cfg.num_envs,
             episode_length=env.config.max_steps,
-            unroll_length=cfg.unroll_length,
-            batch_size=cfg.num_envs // cfg.num_minibatches,
-            num_minibatches=cfg.num_minibatches,
-            num_updates_per_batch=cfg.num_epochs,
-            normalize_observations=cfg.normalize_obs,
-            learning_rate=float(hp.policy_lr),
-            discounting=float(hp.gamma),
-            gae_lambda=float(hp.gae_lambda),
-            clipping_epsilon=float(hp.clip_eps),
-            entropy_cost=float(hp.ent_coef),
-            max_grad_norm=float(hp.max_grad_norm),
-            network_factory=network_factory,
+            **brax_ppo_settings(cfg, hp),
             progress_fn=progress,
             seed=0,
         )

@@ -85,3 +85,33 @@ def install_brax_jax_shim() -> None:
             return jax.tree.map(lambda *a: jax.device_put(jnp.stack([jnp.asarray(v) for v in a])), *xs)
 
         jax.device_put_sharded = device_put_sharded
+
+
+def brax_ppo_settings(config, hp) -> dict:
+    """``brax.training.agents.ppo.train`` arguments matching a winjax `PPOConfig` and `HParams`: the same
+    envs, unroll, minibatches (brax's ``batch_size`` is envs per minibatch), epochs, normaliser, learning
+    rate, discount, GAE λ, clip, entropy cost, gradient clip and network widths (one place, so every
+    comparison with brax uses the same mapping)."""
+    import functools
+
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    return dict(
+        num_envs=config.num_envs,
+        unroll_length=config.unroll_length,
+        batch_size=config.num_envs // config.num_minibatches,
+        num_minibatches=config.num_minibatches,
+        num_updates_per_batch=config.num_epochs,
+        normalize_observations=config.normalize_obs,
+        learning_rate=float(hp.policy_lr),
+        discounting=float(hp.gamma),
+        gae_lambda=float(hp.gae_lambda),
+        clipping_epsilon=float(hp.clip_eps),
+        entropy_cost=float(hp.ent_coef),
+        max_grad_norm=float(hp.max_grad_norm),
+        network_factory=functools.partial(
+            ppo_networks.make_ppo_networks,
+            policy_hidden_layer_sizes=config.policy_hidden,
+            value_hidden_layer_sizes=config.value_hidden,
+        ),
+    )
