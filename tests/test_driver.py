@@ -1,6 +1,7 @@
 """The training driver: chunked updates with evals, records, Ctrl-C and exact resume, stopping rules,
 and eval metrics from the window task's flags."""
 
+import functools
 import json
 import os
 
@@ -97,3 +98,23 @@ def test_eval_reads_the_window_task_flags():
     assert float(ev.success_rate) == 0.0 and float(ev.episode_length) == 1.0 and float(ev.ended) == 1.0
     # +1 pickup and -1 collision on the same step.
     np.testing.assert_allclose(float(ev.episode_return), 0.0, atol=1e-6)
+
+
+def test_evaluate_seeds_equals_evaluate_vmapped_over_seeds():
+    """The driver's eval (seeds inside, stops once all episodes ended) against `evaluate` vmapped."""
+    from winjax.env import EnvConfig, make_env
+    from winjax.ppo import make_ppo
+    from winjax.ppo.evaluation import evaluate, evaluate_seeds
+
+    # Collisions end every episode at its first step: the while loop stops long before 50 steps.
+    env = make_env(EnvConfig(backend="c", max_steps=60, collision_margin=10.0, nthread=1))
+    keys = jax.random.split(jax.random.key(1), 3)
+    for e in (runs.ENV, env):
+        ppo = make_ppo(e, runs.CONFIG)
+        init = jax.vmap(lambda k, ppo=ppo: ppo.init(k, runs.HP).learner)
+        learners = init(jax.random.split(jax.random.key(0), 2))
+        want = jax.jit(jax.vmap(functools.partial(evaluate, ppo, keys=keys, steps=50)))(learners)
+        got = jax.jit(functools.partial(evaluate_seeds, ppo, keys=keys, steps=50))(learners)
+        for name, w in vars(want).items():
+            np.testing.assert_allclose(np.asarray(getattr(got, name)), np.asarray(w), rtol=1e-6, err_msg=name)
+        assert np.shape(got.episode_return) == (2,)

@@ -239,7 +239,7 @@ def cmd_eval(args) -> int:
     import numpy as np
 
     from winjax.ppo.checkpoint import load_checkpoint
-    from winjax.ppo.evaluation import evaluate
+    from winjax.ppo.evaluation import evaluate_seeds
 
     ck = load_checkpoint(args.checkpoint, args.step)
     env = ck.make_env()
@@ -249,7 +249,7 @@ def cmd_eval(args) -> int:
         raise ValueError("--episodes and --steps must be >= 1")
     keys = jax.random.split(jax.random.key(args.seed), args.episodes)
     # The driver's eval program, keys as an argument: the same computation hits the compilation cache.
-    run = jax.jit(jax.vmap(lambda learner, k: evaluate(ppo, learner, k, steps), (0, None)))
+    run = jax.jit(lambda learner, k: evaluate_seeds(ppo, learner, k, steps))
     ev = jax.device_get(run(ck.learner, keys))
     rows = []
     for s in range(ck.seeds):

@@ -27,6 +27,11 @@ def add_parser(sub) -> None:
         "--budget-updates", type=int, default=None, help="updates per agent (default: the preset's)"
     )
     c.add_argument("--max-agents", type=int, default=None, help="agents per compiled program")
+    c.add_argument(
+        "--strategies",
+        default=None,
+        help="comma-separated demo strategies to compare, e.g. paper,recompute (default: the preset's)",
+    )
     c.add_argument("--impl", choices=["jax", "warp"], default=None, help="MJX implementation (GPU presets)")
     c.add_argument("--pybullet-budget-s", type=float, default=None, help="PyBullet + SB3 training seconds")
     c.add_argument("--no-peers", action="store_true", help="skip brax and PyBullet")
@@ -58,6 +63,15 @@ def resolve(args):
         changes["env"] = dataclasses.replace(p.env, mjx_impl=args.impl)
     if _at_least("pybullet-budget-s", args.pybullet_budget_s, 0) is not None:
         changes["pybullet_budget_s"] = args.pybullet_budget_s or None
+    if args.strategies is not None:
+        from winjax.ppo.demo import check_strategies
+
+        names = tuple(x.strip() for x in args.strategies.split(",") if x.strip())
+        if not names:
+            raise ValueError("--strategies must name at least one strategy")
+        for name in names:
+            check_strategies(tuple(name.split("+")))  # raises naming the unknown or clashing part
+        changes["strategies"] = names
     if args.no_solo:
         changes["solo"] = False
     return dataclasses.replace(p, **changes)

@@ -97,6 +97,8 @@ class ConvergencePreset:
             the update they reached.
         max_agents: agents per compiled program (a group).
         solo: also train one agent (``solo_setting``) alone, for the single-agent time to threshold.
+        solo_ppo: the solo agent's learner (None: ``ppo``); a lone agent leaves a GPU idle at the
+            group's batch, so it gets a wider one.
         brax: run brax's PPO on the same env, same batch shape, for ``brax_budget_updates`` updates.
         pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
@@ -117,6 +119,7 @@ class ConvergencePreset:
     max_agents: int = 64
     solo: bool = True
     solo_setting: Setting = Setting(None, 0)
+    solo_ppo: PPOConfig | None = None
     brax: bool = True
     brax_budget_updates: int | None = None
     pybullet_budget_s: float | None = None
@@ -874,8 +877,6 @@ def run(
         ),
     }
     t0 = time.perf_counter()
-    if p.solo:
-        results["solo"] = run_solo(p, seed, progress, log)
 
     def partial(w):
         if out_dir:
@@ -926,9 +927,15 @@ def run(
     results["analysis_updates"] = analyse(p, times, "updates")
     results["curves"] = _setting_curves(w, p)
     results["demo_diagnostics"] = _demo_diagnostics(w)
-    if out_dir:
-        # Written before the peers run, so a peer that fails or overruns loses nothing of winjax's.
-        write_json(os.path.join(out_dir, f"convergence_{p.name}.json"), _finite(results))
+    final_json = os.path.join(out_dir, f"convergence_{p.name}.json") if out_dir else None
+    if final_json:
+        # Written before the solo agent and the peers run, so one that fails or overruns loses
+        # nothing of the agents' results.
+        write_json(final_json, _finite(results))
+    if p.solo:
+        results["solo"] = run_solo(p, seed, progress, log)
+        if final_json:
+            write_json(final_json, _finite(results))
     if peers and p.brax:
         try:
             results["brax"] = run_brax(p, w["env"], log)
@@ -953,7 +960,9 @@ def run(
 
 def run_solo(p: ConvergencePreset, seed: int, progress: bool, log=print) -> dict:
     """One agent alone, timed from the start including compilation (the single-agent figure)."""
-    solo = dataclasses.replace(p, seeds=1, demos=(), n_values=(), max_agents=1, solo=False)
+    solo = dataclasses.replace(
+        p, ppo=p.solo_ppo or p.ppo, seeds=1, demos=(), n_values=(), max_agents=1, solo=False
+    )
     if p.solo_setting.demo is not None:
         solo = dataclasses.replace(solo, demos=(p.solo_setting.demo,), n_values=(p.solo_setting.n,))
     t0 = time.perf_counter()
@@ -965,6 +974,7 @@ def run_solo(p: ConvergencePreset, seed: int, progress: bool, log=print) -> dict
     t = pick[0]["times"]["success"]
     return {
         "setting": p.solo_setting.name,
+        "ppo": dataclasses.asdict(solo.ppo),
         "compile_s": g["compile_s"],
         "wall_s_total_with_setup": wall,
         "reached": t["reached"],

@@ -36,7 +36,7 @@ from winjax.ppo import checkpoint as ckpt
 from winjax.ppo import records
 from winjax.ppo.config import HParams, PPOConfig, stack_hparams
 from winjax.ppo.demo import DemoSet
-from winjax.ppo.evaluation import EvalMetrics, evaluate
+from winjax.ppo.evaluation import EvalMetrics, evaluate_seeds
 from winjax.ppo.sharding import (
     ENV_AXIS,
     SEED_AXIS,
@@ -407,7 +407,7 @@ def train(
         t0 = time.perf_counter()
         compiled = (
             jax.jit(
-                jax.vmap(lambda learner, keys: evaluate(ppo, learner, keys, eval_steps), (0, None)),
+                lambda learner, keys: evaluate_seeds(ppo, learner, keys, eval_steps),
                 out_shardings=rep,  # every process reads the whole result
             )
             .lower(carry.learner, eval_keys)

@@ -1,4 +1,4 @@
-"""Deterministic evaluation on a fixed set of start states: one jitted ``lax.scan`` per call.
+"""Deterministic evaluation on a fixed set of start states: one jitted loop over control steps per call.
 
 Every eval episode starts from ``env.reset(key)`` for keys fixed once per run, so successive evals of a
 run (and of a resumed run) see the same start states and differ only by the policy. Each episode counts
@@ -68,6 +68,9 @@ def _raw_step(env):
 def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> EvalMetrics:
     """Runs the deterministic policy (the distribution's mode) from ``reset(keys)``.
 
+    A fixed ``steps``-long ``lax.scan``, so it can be vmapped over seeds from outside; `evaluate_seeds`
+    evaluates a seed axis itself and stops stepping once every episode has ended.
+
     Args:
         ppo: the run's `PPO` (its env and networks).
         learner: the policy to evaluate (no seed axis; vmap from outside).
@@ -77,18 +80,38 @@ def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> Ev
     Returns:
         `EvalMetrics` (means over the E episodes).
     """
+    one = jax.tree.map(lambda x: x[None], learner)
+    return jax.tree.map(lambda x: x[0], _evaluate(ppo, one, keys, steps, early_exit=False))
+
+
+def evaluate_seeds(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int) -> EvalMetrics:
+    """`evaluate` for ``S`` policies at once (``learners`` with a leading seed axis), every one from the
+    same ``E`` start states, in a ``lax.while_loop`` that ends once all ``S x E`` episodes have ended.
+
+    The loop's condition looks at every seed, so it is not batched: inside a ``jax.vmap`` over seeds a
+    batched condition would give every loop variable a seed axis, MJX Warp's shared contact buffer
+    included, which Warp refuses. Results equal `evaluate`'s, vmapped.
+
+    Returns:
+        `EvalMetrics` with ``[S]`` fields.
+    """
+    return _evaluate(ppo, learners, keys, steps, early_exit=True)
+
+
+def _evaluate(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int, early_exit: bool) -> EvalMetrics:
     env = ppo.env
-    step_env = jax.vmap(_raw_step(env))
-    state: EnvState = jax.vmap(env.reset)(keys)
+    n_seeds = jax.tree.leaves(learners)[0].shape[0]
+    step_env = jax.vmap(jax.vmap(_raw_step(env)))
+    state: EnvState = jax.vmap(jax.vmap(env.reset))(jnp.stack([keys] * n_seeds))
     flags = all(hasattr(state.task, name) for name in TASK_FLAGS)
     shaped = hasattr(state.task, "potential") and hasattr(state.task, "has_potential")
-    n = keys.shape[0]
-    zeros_b = jnp.zeros((n,), bool)
+    zeros_b = jnp.zeros((n_seeds, keys.shape[0]), bool)
+    act = jax.vmap(ppo.act)
 
-    def body(carry, _):
-        state, alive, ret, task_ret, length, installed, grasped, collided = carry
+    def body(carry):
+        t, state, alive, ret, task_ret, length, installed, grasped, collided = carry
         obs = jnp.nan_to_num(state.obs, nan=0.0, posinf=0.0, neginf=0.0)
-        nxt = step_env(state, ppo.act(learner, obs))
+        nxt = step_env(state, act(learners, obs))
         reward = jnp.where(alive, jnp.nan_to_num(nxt.reward), 0.0)
         ret = ret + reward
         if shaped:
@@ -102,29 +125,35 @@ def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> Ev
             grasped = jnp.where(alive, nxt.task.grasped, grasped)
             collided = jnp.where(alive, nxt.task.collided, collided)
         alive = alive & ~nxt.done
-        return (nxt, alive, ret, task_ret, length, installed, grasped, collided), None
+        return (t + 1, nxt, alive, ret, task_ret, length, installed, grasped, collided)
 
     start = (
+        jnp.zeros((), jnp.int32),
         state,
-        jnp.ones((n,), bool),
-        jnp.zeros((n,), jnp.float32),
-        jnp.zeros((n,), jnp.float32),
-        jnp.zeros((n,), jnp.int32),
+        ~zeros_b,
+        jnp.zeros(zeros_b.shape, jnp.float32),
+        jnp.zeros(zeros_b.shape, jnp.float32),
+        jnp.zeros(zeros_b.shape, jnp.int32),
         zeros_b,
         zeros_b,
         zeros_b,
     )
     with jax.named_scope("ppo/eval"):
-        (_, alive, ret, task_ret, length, installed, grasped, collided), _ = jax.lax.scan(
-            body, start, None, length=steps
-        )
-    nan = jnp.full((), jnp.nan, jnp.float32)
-    rate = lambda x: jnp.mean(x.astype(jnp.float32)) if flags else nan  # noqa: E731
+        if early_exit:
+            # Ended episodes are masked out, so once all have ended the remaining steps change
+            # nothing: a policy that installs in 80 steps evaluates in 80 steps, not ``steps``.
+            final = jax.lax.while_loop(lambda c: (c[0] < steps) & jnp.any(c[2]), body, start)
+        else:
+            final, _ = jax.lax.scan(lambda c, _: (body(c), None), start, None, length=steps)
+    _, _, alive, ret, task_ret, length, installed, grasped, collided = final
+    nan = jnp.full((n_seeds,), jnp.nan, jnp.float32)
+    mean = lambda x: jnp.mean(x.astype(jnp.float32), axis=-1)  # noqa: E731
+    rate = lambda x: mean(x) if flags else nan  # noqa: E731
     return EvalMetrics(
-        episode_return=jnp.mean(ret),
-        task_return=jnp.mean(task_ret),
-        episode_length=jnp.mean(length.astype(jnp.float32)),
-        ended=jnp.mean((~alive).astype(jnp.float32)),
+        episode_return=mean(ret),
+        task_return=mean(task_ret),
+        episode_length=mean(length),
+        ended=mean(~alive),
         success_rate=rate(installed),
         pickup_rate=rate(grasped),
         collision_rate=rate(collided),

@@ -1,0 +1,163 @@
+"""How many updates the shaped task's PPO learner needs to reach the success threshold, per setting.
+
+A grid of hyperparameters (learning rate, gamma, initial log std) x seeds trains as lanes of one vmapped
+program (M1, no demonstrations), evaluated every 10 updates on 32 fixed start states with the
+deterministic policy; time to threshold is the convergence benchmark's (success >= 0.9 for 2
+consecutive evals, censored at the budget). It picks the learner of the GPU convergence presets.
+
+    python benchmarks/tune_learner.py --backend mjx --impl warp --envs 128 --updates 300 --seeds 4
+    python benchmarks/tune_learner.py --backend c --envs 128 --lr 1e-3 3e-3 --seeds 2   # CPU
+
+Prints one line per setting (median updates, how many seeds reached it, seconds) and writes JSON with
+device, versions, config and date.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import itertools
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    ap.add_argument("--backend", choices=["c", "mjx"], default="c")
+    ap.add_argument("--impl", choices=["jax", "warp"], default="warp")
+    ap.add_argument("--envs", type=int, default=128, help="envs per lane")
+    ap.add_argument("--unroll", type=int, default=32)
+    ap.add_argument("--minibatches", type=int, default=4)
+    ap.add_argument("--epochs", type=int, default=4)
+    ap.add_argument("--updates", type=int, default=300)
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per setting")
+    ap.add_argument("--lr", type=float, nargs="+", default=[1e-3, 3e-3])
+    ap.add_argument("--gamma", type=float, nargs="+", default=[0.98])
+    ap.add_argument("--log-std", type=float, nargs="+", default=[-0.5])
+    ap.add_argument("--out", default=None, help="JSON path (default: none)")
+    args = ap.parse_args(argv)
+
+    from winjax.runtime import prepare_jax_runtime
+
+    prepare_jax_runtime()
+    import jax
+    import jax.numpy as jnp
+
+    from winjax.bench.convergence import WARP_CONTACTS_PER_ENV, device_name, versions, write_json
+    from winjax.bench.stats import first_sustained
+    from winjax.env import make_env
+    from winjax.env.config import EnvConfig
+    from winjax.ppo import driver
+    from winjax.ppo.config import HParams, PPOConfig
+
+    grid = list(itertools.product(args.lr, args.gamma, args.log_std))
+    lanes = [g for g in grid for _ in range(args.seeds)]
+    episodes = 32
+    env_cfg = EnvConfig.shaped(backend=args.backend, mjx_impl=args.impl, observation="rich", max_steps=200)
+    if args.backend == "mjx" and args.impl == "warp":
+        env_cfg = EnvConfig.shaped(
+            backend="mjx",
+            mjx_impl="warp",
+            observation="rich",
+            max_steps=200,
+            warp_naconmax=WARP_CONTACTS_PER_ENV * len(lanes) * max(args.envs, episodes),
+        )
+    env = make_env(env_cfg)
+    ppo = PPOConfig(
+        num_envs=args.envs,
+        unroll_length=args.unroll,
+        num_minibatches=args.minibatches,
+        num_epochs=args.epochs,
+        num_updates=args.updates,
+        policy_hidden=(64, 64),
+        value_hidden=(64, 64),
+    )
+    hps = [HParams.create(policy_lr=lr, value_lr=lr, gamma=g, init_log_std=s) for lr, g, s in lanes]
+    hp = jax.tree.map(lambda *x: jnp.stack(x), *hps)
+    t0 = time.perf_counter()
+    clock = []
+
+    def on_chunk(info):
+        clock.append(time.perf_counter() - t0)
+        succ = np.array([r["success_rate"] for r in info.evals])
+        print(
+            f"update {info.updates}: success mean {succ.mean():.2f}, {int(np.sum(succ >= 0.9))}/{len(succ)} "
+            f"lanes >= 0.9, {info.steps_per_s:,.0f} env steps/s, {clock[-1]:.0f}s",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    res = driver.train(
+        env,
+        ppo,
+        hp,
+        key=jax.random.key(0),
+        seeds=len(lanes),
+        eval_every=10,
+        eval_episodes=episodes,
+        stop=driver.StopCriteria(success_rate=0.9, patience=2),
+        progress=False,
+        on_chunk=on_chunk,
+    )
+    evals = res.evals
+    updates = sorted({r["update"] for r in evals})
+    per_lane = np.full((len(lanes), len(updates)), np.nan)
+    for r in evals:
+        per_lane[r["seed"], updates.index(r["update"])] = r["success_rate"]
+    rows = []
+    for i, (lr, g, s) in enumerate(grid):
+        lane_ids = range(i * args.seeds, (i + 1) * args.seeds)
+        hits = [first_sustained(per_lane[j], 0.9, 2) for j in lane_ids]
+        reached = [updates[h] for h in hits if h is not None]
+        times = [updates[h] if h is not None else args.updates for h in hits]
+        rows.append(
+            dict(
+                policy_lr=lr,
+                gamma=g,
+                init_log_std=s,
+                reached=len(reached),
+                seeds=args.seeds,
+                updates_to_success=[updates[h] if h is not None else None for h in hits],
+                median_updates_censored=float(np.median(times)),
+                final_success_mean=float(np.nanmean(per_lane[list(lane_ids), -1])),
+            )
+        )
+    steps_per_update = ppo.env_steps_per_update
+    print(
+        f"# tune_learner ({device_name()}): {args.backend}{'/' + args.impl if args.backend == 'mjx' else ''}, "
+        f"{args.envs} envs x {args.unroll} unroll, {args.minibatches} minibatches x {args.epochs} epochs, "
+        f"{len(lanes)} lanes, {res.compile_s:.1f}s compile, {clock[-1] if clock else 0:.0f}s total, "
+        f"{steps_per_update:,} env steps per update"
+    )
+    for r in rows:
+        print(
+            f"lr {r['policy_lr']:g} gamma {r['gamma']:g} log_std {r['init_log_std']:g}: "
+            f"{r['reached']}/{r['seeds']} reached, median {r['median_updates_censored']:g} updates "
+            f"(censored at {args.updates}), each {r['updates_to_success']}, final success "
+            f"{r['final_success_mean']:.2f}"
+        )
+    if args.out:
+        write_json(
+            args.out,
+            dict(
+                date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                device=device_name(),
+                versions=versions(),
+                config=dict(vars(args), env_steps_per_update=steps_per_update),
+                compile_s=res.compile_s,
+                wall_s=clock[-1] if clock else None,
+                settings=rows,
+                criterion="success >= 0.9 on 32 fixed starts for 2 consecutive evals (every 10 updates)",
+            ),
+        )
+        print(f"wrote {os.path.abspath(args.out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
