@@ -202,10 +202,10 @@ def _cpu() -> ConvergencePreset:
     )
 
 
-def _gpu_ppo(num_envs: int, updates: int, demo_slot: int) -> PPOConfig:
+def _gpu_ppo(num_envs: int, updates: int, demo_slot: int, unroll: int = 32) -> PPOConfig:
     return PPOConfig(
         num_envs=num_envs,
-        unroll_length=32,
+        unroll_length=unroll,
         num_minibatches=4,
         num_epochs=4,
         num_updates=updates,
@@ -240,6 +240,9 @@ def _gpu_preset(name: str, description: str, **changes) -> ConvergencePreset:
         budget_updates=400,
         max_agents=110,
         paper_seed0=True,
+        # A lone agent's 128 envs leave the GPU idle and each update costs a GPU's latency, not its
+        # throughput: the solo agent steps 8x the envs per update, over half the unroll.
+        solo_ppo=_gpu_ppo(1024, 400, 256, unroll=16),
     )
     fields.update(changes)
     return ConvergencePreset(name, description, **fields)
@@ -258,7 +261,7 @@ def _full() -> ConvergencePreset:
         "full",
         "10 seeds x {M1, ten demonstrations} x N in {1, 5, 10, 20}: 410 agents on one GPU",
         n_values=(1, 5, 10, 20),
-        max_agents=205,
+        max_agents=410,  # one program: 52,480 envs, a batch MJX Warp is efficient at
     )
 
 
@@ -266,7 +269,9 @@ def _strategies() -> ConvergencePreset:
     return _gpu_preset(
         "strategies",
         "issue 7: the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
-        "10 seeds x ten demonstrations, N = 20",
+        "5 seeds x ten demonstrations, N = 20",
+        seeds=5,
+        max_agents=55,
         solo=False,
         brax=False,
         paper_seed0=False,
