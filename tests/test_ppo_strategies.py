@@ -81,10 +81,12 @@ def test_recompute_fields_worked_example():
     nets = _StubNetworks()
     rows = D.prepare_rows(_three_rows(), hp, nets)
     out = D.recompute_fields(rows, _NO_PARAMS, None, nets, hp)
-    # V = (1, 2, 3), V(s') = (2, 3, -); δ = (0.5 + 1.8 - 1, 0 + 2.7 - 2, 1 - 3) = (1.3, 0.7, -2)
-    # A = (1.3 + 0.45 (0.7 + 0.45·(-2)), 0.7 + 0.45·(-2), -2) = (1.21, -0.2, -2); targets A + V.
-    np.testing.assert_allclose(out.advantage, [1.21, -0.2, -2.0], rtol=1e-6)
-    np.testing.assert_allclose(out.returns, [2.21, 1.8, 1.0], rtol=1e-6)
+    # Stored rewards are on arrival (0.5, 0, 1); leaving a row earns the next row's: r = (0, 1, 0).
+    # V = (1, 2, 3), V(s') = (2, 3, -); δ = (0 + 1.8 - 1, 1 + 2.7 - 2, 0 - 3) = (0.8, 1.7, -3)
+    # A = (0.8 + 0.45 (1.7 + 0.45·(-3)), 1.7 + 0.45·(-3), -3) = (0.9575, 0.35, -3); targets A + V.
+    np.testing.assert_allclose(rows.reward, [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(out.advantage, [0.9575, 0.35, -3.0], rtol=1e-6)
+    np.testing.assert_allclose(out.returns, [1.9575, 2.35, 0.0], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(out.value, [1.0, 2.0, 3.0])
     # log π_old(a|s) of N(0, 1): the ratio is 1 at the first epoch.
     lp = -0.5 * np.array([0.0, 1.0, 4.0]) - 0.5 * math.log(2 * math.pi)
@@ -97,8 +99,8 @@ def test_recompute_cuts_the_trace_where_rows_are_not_successors():
     rows = D.prepare_rows(_three_rows(next_first=5.0), hp, nets)
     np.testing.assert_array_equal(rows.cut, [True, False, False])
     out = D.recompute_fields(rows, _NO_PARAMS, None, nets, hp)
-    # Row 0 bootstraps from V(s'_0) = 5 and takes nothing from row 1: A_0 = 0.5 + 4.5 - 1.
-    np.testing.assert_allclose(out.advantage, [4.0, -0.2, -2.0], rtol=1e-6)
+    # Row 0 bootstraps from V(s'_0) = 5 and takes nothing from row 1's trace: A_0 = 0 + 4.5 - 1.
+    np.testing.assert_allclose(out.advantage, [3.5, 0.35, -3.0], rtol=1e-6)
 
 
 def test_masked_quantiles_nearest_rank():

@@ -145,7 +145,10 @@ class DemoRows(Batch):
     """One demo's rows as the strategies use them: a `Batch` ``[T]`` and what recomputing needs.
 
     Attributes:
-        reward: f32[T].
+        reward: f32[T]: the reward of the transition from this row to ``next_obs``, i.e. the next
+            row's stored reward (the demo set stores the reward of arriving at each state, as the
+            paper does); 0 at the terminal row. What ``recompute``'s δ and the returns ``to_go``
+            sum, so they mean what the agent's own rewards and values mean.
         next_obs: f32[T, obs].
         terminal: bool[T]: the demo's last valid row (and padding): no bootstrap after it.
         cut: bool[T]: the next row is not this row's successor (``next_obs != obs[t + 1]``), so a GAE
@@ -208,8 +211,12 @@ def prepare_rows(demos: DemoSet, hp: HParams, networks: Networks) -> DemoRows:
     valid = demo.mask[:, None]
     gae = compute_gae(reward, value, next_value, done, not_truncated, hp.gamma, hp.gae_lambda, valid)
     to_go = compute_gae(reward, value, next_value, done, not_truncated, hp.gamma, 1.0, valid)
+    # The stored reward of row t is the reward of arriving at s_t (V_stored(s_t) includes it); the
+    # agent's V(s_t) counts only the rewards after s_t, so recomputed advantages and the returns G
+    # use the reward of leaving s_t: the next row's.
+    leave = jnp.where(terminal | ~demo.mask, 0.0, jnp.concatenate([demo.reward[1:], jnp.zeros((1,))]))
     zeros = jnp.zeros_like(value)
-    rtg = compute_gae(reward, zeros, zeros, done, not_truncated, hp.gamma, 1.0, valid).returns[:, 0]
+    rtg = compute_gae(leave[:, None], zeros, zeros, done, not_truncated, hp.gamma, 1.0, valid).returns[:, 0]
     return DemoRows(
         obs=demo.obs,
         action=networks.from_env(demo.action),
@@ -219,7 +226,7 @@ def prepare_rows(demos: DemoSet, hp: HParams, networks: Networks) -> DemoRows:
         returns=to_go.returns[:, 0],
         weight=demo.mask.astype(jnp.float32),
         is_demo=jnp.ones_like(demo.mask),
-        reward=demo.reward,
+        reward=leave,
         next_obs=demo.next_obs,
         terminal=terminal,
         cut=cut,
