@@ -68,7 +68,7 @@ def test_help_shows_every_default(capsys):
         assert default in out
     with pytest.raises(SystemExit):
         cli.main(["eval", "--help"])
-    assert "(default: 32)" in capsys.readouterr().out
+    assert "the run's own eval starts (default: None)" in " ".join(capsys.readouterr().out.split())
 
 
 def test_show_prints_the_resolved_settings(capsys):
@@ -111,4 +111,12 @@ def test_train_resume_and_eval_end_to_end(tmp_path, capsys):
     assert "seed 0: update 2" in capsys.readouterr().out
     with open(report) as f:
         assert json.load(f)["rows"][0]["update"] == 2
+    # By default eval scores the run's own eval start states: it repeats the run's last eval.
+    own = str(tmp_path / "own.json")
+    assert cli.main(["eval", "--checkpoint", out, "--json", own]) == 0
+    with open(own) as f:
+        row = json.load(f)["rows"][0]
+    last = [e for e in evals if e["update"] == 2 and e["seed"] == 0][0]
+    for name in ("episode_return", "task_return", "episode_length", "pickup_rate"):
+        assert row[name] == pytest.approx(last[name], rel=1e-6, abs=1e-7), name
     assert cli.main(["eval", "--checkpoint", str(tmp_path / "missing")]) == 2

@@ -32,6 +32,7 @@ _EXPORTS = {
     "StopCriteria": "winjax.ppo.driver",
     "Budget": "winjax.ppo.driver",
     "evaluate": "winjax.ppo.evaluation",
+    "evaluate_seeds": "winjax.ppo.evaluation",
     "EvalMetrics": "winjax.ppo.evaluation",
     "load_checkpoint": "winjax.ppo.checkpoint",
     "load_policy": "winjax.ppo.checkpoint",

@@ -60,9 +60,13 @@ def add_parsers(sub) -> None:
 
     e = sub.add_parser("eval", help="evaluate a checkpoint's deterministic policy", formatter_class=fmt)
     e.add_argument("--checkpoint", required=True, help="a run's --out directory (or its checkpoints/)")
-    e.add_argument("--episodes", type=int, default=32, help="eval start states")
+    e.add_argument(
+        "--episodes", type=int, default=None, help="eval start states; None: the run's own eval starts"
+    )
     e.add_argument("--steps", type=int, default=None, help="eval horizon; None: the env's max_steps")
-    e.add_argument("--seed", type=int, default=1234, help="seed of the eval start states")
+    e.add_argument(
+        "--seed", type=int, default=None, help="seed of fresh eval start states; None: the run's own starts"
+    )
     e.add_argument("--step", type=int, default=None, help="checkpoint step; None: the latest")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(fn=cmd_eval)
@@ -245,9 +249,13 @@ def cmd_eval(args) -> int:
     env = ck.make_env()
     ppo = ck.ppo(env)
     steps = args.steps or int(env.config.max_steps)
-    if args.episodes < 1 or steps < 1:
+    if (args.episodes is not None and args.episodes < 1) or steps < 1:
         raise ValueError("--episodes and --steps must be >= 1")
-    keys = jax.random.split(jax.random.key(args.seed), args.episodes)
+    keys = ck.eval_keys
+    if keys is None or args.seed is not None or (args.episodes not in (None, keys.shape[0])):
+        # Fresh starts: asked for, or the checkpoint predates recorded eval starts.
+        keys = jax.random.split(jax.random.key(1234 if args.seed is None else args.seed), args.episodes or 32)
+    episodes = int(keys.shape[0])
     # The driver's eval program, keys as an argument: the same computation hits the compilation cache.
     run = jax.jit(lambda learner, k: evaluate_seeds(ppo, learner, k, steps))
     ev = jax.device_get(run(ck.learner, keys))
@@ -259,12 +267,12 @@ def cmd_eval(args) -> int:
         print(
             f"seed {s}: update {ck.step}  return {row['episode_return']:.3f}  success {row['success_rate']:.2f}  "
             f"pickup {row['pickup_rate']:.2f}  collision {row['collision_rate']:.2f}  "
-            f"length {row['episode_length']:.0f}  ({args.episodes} episodes x {steps} steps)"
+            f"length {row['episode_length']:.0f}  ({episodes} episodes x {steps} steps)"
         )
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as f:
             json.dump(
-                {"checkpoint": ck.path, "episodes": args.episodes, "steps": steps, "rows": rows}, f, indent=1
+                {"checkpoint": ck.path, "episodes": episodes, "steps": steps, "rows": rows}, f, indent=1
             )
     return 0

@@ -336,6 +336,13 @@ class Checkpoint:
     def history(self) -> dict:
         return self.meta["history"]
 
+    @property
+    def eval_keys(self) -> jax.Array | None:
+        """key[E]: the run's eval start states' keys (None for checkpoints written before they were
+        recorded)."""
+        data = self.meta.get("eval_keys")
+        return None if data is None else jax.random.wrap_key_data(jnp.asarray(data, jnp.uint32))
+
     def seed_learner(self, seed: int = 0) -> LearnerState:
         if not 0 <= seed < self.seeds:
             raise ValueError(f"seed {seed} out of range: the checkpoint has {self.seeds} seed(s)")

@@ -120,6 +120,8 @@ class RunResult:
         out_dir: where files and checkpoints went (None: nowhere).
         compile_s: seconds spent compiling the chunk and eval programs in this session.
         wall_s: seconds of this session's training loop (compiles excluded).
+        eval_keys: key[E]: the eval start states' keys (``env.reset(eval_keys[e])``), fixed for the run;
+            pass them to `winjax.ppo.evaluation.evaluate_seeds` to score a policy on the same starts.
     """
 
     ppo: PPO
@@ -132,6 +134,7 @@ class RunResult:
     out_dir: str | None
     compile_s: float
     wall_s: float
+    eval_keys: jax.Array | None = None
 
     @property
     def seeds(self) -> int:
@@ -418,6 +421,8 @@ def train(
             programs.eval_program = compiled
         return compiled
 
+    # The eval start states' keys, so `winjax eval` can score a checkpoint on the run's own starts.
+    eval_key_data = np.asarray(to_host(jax.random.key_data(eval_keys))).tolist()
     files = None
     if out_dir is not None and primary:
         files = records.RunFiles(out_dir, history, tensorboard=tensorboard)
@@ -429,7 +434,7 @@ def train(
     def save():
         nonlocal saved_at
         if store is not None and saved_at != driver["updates"]:
-            meta = dict(meta_static, driver=driver, history=history)
+            meta = dict(meta_static, driver=driver, history=history, eval_keys=eval_key_data)
             store.save(driver["updates"], carry, eval_keys, meta)
             saved_at = driver["updates"]
             if files is not None:
@@ -527,6 +532,7 @@ def train(
         out_dir=out_dir,
         compile_s=compile_s,
         wall_s=loop_s,
+        eval_keys=eval_keys,
     )
 
 
