@@ -30,17 +30,7 @@ if "--xla-default" not in sys.argv:
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-
-def versions() -> dict:
-    import importlib.metadata as md
-
-    out = {"python": platform.python_version()}
-    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "mujoco-warp"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            pass
-    return out
+from winjax.bench.provenance import versions  # noqa: E402, F401  (re-exported to the other scripts)
 
 
 def device_info() -> dict:

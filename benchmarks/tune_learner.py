@@ -48,7 +48,8 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from winjax.bench.convergence import WARP_CONTACTS_PER_ENV, device_name, versions, write_json
+    from winjax.bench.convergence import WARP_CONTACTS_PER_ENV, write_json
+    from winjax.bench.provenance import device_name, versions
     from winjax.bench.stats import first_sustained
     from winjax.env import make_env
     from winjax.env.config import EnvConfig

@@ -17,13 +17,13 @@ import datetime
 import json
 import math
 import os
-import platform
 import time
 from collections.abc import Sequence
 
 import numpy as np
 
 from winjax.bench import stats
+from winjax.bench.provenance import device_name, versions
 from winjax.env.config import EnvConfig
 from winjax.ppo.config import HParams, PPOConfig
 
@@ -712,37 +712,6 @@ def run_pybullet(p: ConvergencePreset, log=print) -> dict:
 
 # ---------------------------------------------------------------------------------------------------
 # Report, files and the command line.
-
-
-def versions() -> dict:
-    import importlib.metadata as md
-
-    out = {"python": platform.python_version()}
-    for name in (
-        "jax",
-        "jaxlib",
-        "mujoco",
-        "mujoco-mjx",
-        "brax",
-        "flax",
-        "optax",
-        "warp-lang",
-        "mujoco-warp",
-    ):
-        try:
-            out[name] = md.version(name)
-        except md.PackageNotFoundError:
-            pass
-    return out
-
-
-def device_name() -> str:
-    import jax
-
-    d = jax.devices()[0]
-    if d.platform == "cpu":
-        return f"CPU ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
-    return f"{d.device_kind} x{jax.device_count()}"
 
 
 def _f2(v) -> str:

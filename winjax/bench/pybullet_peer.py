@@ -34,6 +34,8 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
+from winjax.bench.provenance import versions as _versions
+
 # --- winjax's task numbers (winjax/scene/config.py, winjax/env/config.py); tests check they agree ----------
 IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
 IIWA_VELOCITY_LIMITS = (1.483529, 1.483529, 1.745329, 1.308996, 2.268928, 2.356194, 2.356194)
@@ -402,15 +404,7 @@ def evaluate(policy_fn, env: PyBulletWindowEnv, episodes: int, seed_base: int = 
 
 
 def versions() -> dict:
-    import importlib.metadata as md
-
-    out = {"python": platform.python_version()}
-    for pkg in ("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            out[pkg] = None
-    return out
+    return _versions(("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"))
 
 
 def device_info(note: str | None = None) -> dict:
