@@ -51,6 +51,7 @@ class _Host:
         self.datas = [mujoco.MjData(mj_model) for _ in range(nthread)]
         self.pool = rollout.Rollout(nthread=nthread) if nthread > 1 else None
         self.lock = threading.Lock()
+        self._out: tuple[np.ndarray, np.ndarray] | None = None
         nstate = mujoco.mj_stateSize(mj_model, _STATE_SPEC)
         if nstate != 1 + mj_model.nq + mj_model.nv:
             raise NotImplementedError(
@@ -83,8 +84,19 @@ class _Host:
             axis=1,
         ).astype(np.float64)[:, None, :]
         if self.pool is not None:
-            out_state, out_sensor = self.pool.rollout(
-                m, self.datas, state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
+            # Shapes and types are right by construction: skip rollout's Python-side checks and output
+            # allocation (about a tenth of a 64-env control step).
+            out_state, out_sensor = self._outputs(n)
+            self.pool.rollout(
+                [m] * n,
+                self.datas,
+                state,
+                np.repeat(control, self.substeps, axis=1),
+                control_spec=_CONTROL_SPEC,
+                nstep=self.substeps,
+                state=out_state,
+                sensordata=out_sensor,
+                skip_checks=True,
             )
         else:
             out_state, out_sensor = rollout.rollout(
@@ -98,6 +110,16 @@ class _Host:
             np.reshape(last[:, 1 + m.nq :], batch + (m.nv,)).astype(dtype),
             np.reshape(out_sensor[:, -1], batch + (m.nsensordata,)).astype(dtype),
         )
+
+    def _outputs(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        # Reused across calls of one batch size: the results are copied out (astype) before returning.
+        if self._out is None or self._out[0].shape[0] != n:
+            m = self.model
+            self._out = (
+                np.zeros((n, self.substeps, 1 + m.nq + m.nv)),
+                np.zeros((n, self.substeps, m.nsensordata)),
+            )
+        return self._out
 
     def close(self):
         if self.pool is not None:
