@@ -187,3 +187,26 @@ def test_potential_shaping_telescopes_and_is_off_by_default(c_env, c_rollout):
     extra = r_shaped - r_sparse
     assert extra[0] == 0.0 and abs(extra.sum() - (phi[-1] - phi[0])) < 1e-4
     assert extra[1:40].sum() > 0.1  # approaching the window is rewarded
+
+
+def test_rotation_shaping_counts_only_once_the_window_is_held(c_env):
+    """phi = -w_rot * (window-to-target angle) from pickup on; 0 before; the scripted plan ends within
+    the install tolerance, so phi ends above -install_rot_tol."""
+    env = make_env(EnvConfig(backend="c", shaping_window_rotation=1.0, **FIXED))
+
+    def body(s, a):
+        s = step(env, s, a)
+        return s, (s.reward, s.task.potential, s.task.grasped, s.done)
+
+    actions = jnp.asarray(scripted_actions(c_env))
+    _, out = jax.jit(lambda st, a: jax.lax.scan(body, st, a))(env.reset(jax.random.key(0)), actions)
+    reward, phi, grasped, done = map(np.asarray, out)
+    end, pick = int(np.argmax(done)), int(np.argmax(grasped))
+    assert done.any() and 0 < pick < end
+    assert np.all(phi[:pick] == 0.0) and np.all(phi[pick:end] < 0.0)
+    assert -env.config.install_rot_tol < phi[end] < 0.0
+    # The shaping terms telescope: the episode's extra reward is phi(end) - phi(first step).
+    sparse = np.where(np.isin(np.arange(len(reward)), [pick, end]), [0.0], STEP)
+    sparse[pick], sparse[end] = 1.0, 2.0
+    extra = reward[: end + 1] - sparse[: end + 1]
+    assert abs(extra.sum() - (phi[end] - phi[0])) < 1e-4

@@ -41,10 +41,13 @@ class EnvConfig:
     step_penalty: float = -1.0 / 3000.0
     # Optional potential-based shaping (off by default and in the paper preset): each step adds
     # phi(s') - phi(s) with phi = -w_ee * |tool - grasp point| (before pickup) - w_target *
-    # |window - target|, so it rewards progress without changing which policies are optimal
-    # (Ng et al. 1999, with gamma = 1).
+    # |window - target| (- w_rot * angle, once held), so it rewards progress without changing which
+    # policies are optimal (Ng et al. 1999, with gamma = 1).
     shaping_ee_to_window: float = 0.0  # w_ee [reward per metre]
     shaping_window_to_target: float = 0.0  # w_target [reward per metre]
+    # Once the window is held, - w_rot * its angle to the target's orientation joins phi: the install
+    # test wants it within install_rot_tol, which the distance term alone does not point to.
+    shaping_window_rotation: float = 0.0  # w_rot [reward per radian]
 
     # Start-state randomisation (uniform in +-range).
     window_xy_range: float = 0.025
@@ -75,6 +78,7 @@ class EnvConfig:
             "joint_noise",
             "shaping_ee_to_window",
             "shaping_window_to_target",
+            "shaping_window_rotation",
         ):
             nonneg(name)
         if self.max_steps < 1:
