@@ -15,6 +15,7 @@ device, versions, config and date.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import itertools
 import os
@@ -39,6 +40,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, nargs="+", default=[1e-3, 3e-3])
     ap.add_argument("--gamma", type=float, nargs="+", default=[0.98])
     ap.add_argument("--log-std", type=float, nargs="+", default=[-0.5])
+    ap.add_argument(
+        "--rotation-shaping", type=float, default=0.0, help="EnvConfig.shaping_window_rotation [per radian]"
+    )
     ap.add_argument("--out", default=None, help="JSON path (default: none)")
     args = ap.parse_args(argv)
 
@@ -59,15 +63,16 @@ def main(argv=None) -> int:
     grid = list(itertools.product(args.lr, args.gamma, args.log_std))
     lanes = [g for g in grid for _ in range(args.seeds)]
     episodes = 32
-    env_cfg = EnvConfig.shaped(backend=args.backend, mjx_impl=args.impl, observation="rich", max_steps=200)
+    env_cfg = EnvConfig.shaped(
+        backend=args.backend,
+        mjx_impl=args.impl,
+        observation="rich",
+        max_steps=200,
+        shaping_window_rotation=args.rotation_shaping,
+    )
     if args.backend == "mjx" and args.impl == "warp":
-        env_cfg = EnvConfig.shaped(
-            backend="mjx",
-            mjx_impl="warp",
-            observation="rich",
-            max_steps=200,
-            warp_naconmax=WARP_CONTACTS_PER_ENV * len(lanes) * max(args.envs, episodes),
-        )
+        worlds = len(lanes) * max(args.envs, episodes)
+        env_cfg = dataclasses.replace(env_cfg, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
     env = make_env(env_cfg)
     ppo = PPOConfig(
         num_envs=args.envs,
@@ -131,6 +136,7 @@ def main(argv=None) -> int:
     steps_per_update = ppo.env_steps_per_update
     print(
         f"# tune_learner ({device_name()}): {args.backend}{'/' + args.impl if args.backend == 'mjx' else ''}, "
+        f"rotation shaping {args.rotation_shaping:g}, "
         f"{args.envs} envs x {args.unroll} unroll, {args.minibatches} minibatches x {args.epochs} epochs, "
         f"{len(lanes)} lanes, {res.compile_s:.1f}s compile, {clock[-1] if clock else 0:.0f}s total, "
         f"{steps_per_update:,} env steps per update"
