@@ -78,10 +78,15 @@ def test_curves_have_bands_for_every_setting(quick):
 def test_plots_are_written_and_not_blank(quick):
     import imageio.v2 as imageio
 
-    _, r, out, _ = quick
+    p, r, out, _ = quick
     names = sorted(os.path.basename(x) for x in r["plots"])
     # One N only: no speed-up-vs-N plot.
-    assert names == [f"convergence_cpu-quick_{k}.png" for k in ("curves", "demo_diagnostics", "per_demo")]
+    kinds = ("curves", "demo_diagnostics", "peers", "per_demo")
+    assert names == [f"convergence_cpu-quick_{k}.png" for k in kinds]
+    # The peers plot draws M1's mean success against its group's clock, one point per eval.
+    m1 = r["winjax"]["m1_curve"]
+    assert m1["agents"] == p.seeds and len(m1["success_rate"]) == p.budget_updates // p.criteria.eval_every
+    assert np.all(np.diff(m1["wall_s_with_compile"]) > 0) and m1["wall_s_with_compile"][0] > 0
     for path in r["plots"]:
         img = np.asarray(imageio.imread(path))
         assert img.std() > 5, f"{path} looks blank"

@@ -391,6 +391,23 @@ def run_group(
     }
 
 
+def _m1_wall_curve(w: dict, steps_per_update: int) -> dict | None:
+    """M1's mean eval success rate against its group's clock (compile included) and env steps: the
+    curve the peers' are drawn against. Every agent of a group shares its clock."""
+    for g in w["groups"]:
+        rows = [r for r, a in enumerate(g["agents"]) if w["agents"][a][0].demo is None]
+        if rows and len(g["clock_s"]):
+            success = np.asarray(g["curves"]["success_rate"], float)[rows]
+            n = min(success.shape[1], len(g["clock_s"]))
+            return {
+                "env_steps": (np.asarray(g["curves"]["update"][:n]) * steps_per_update).tolist(),
+                "wall_s_with_compile": (np.asarray(g["clock_s"][:n]) + g["compile_s"]).tolist(),
+                "success_rate": np.nanmean(success[:, :n], axis=0).tolist(),
+                "agents": len(rows),
+            }
+    return None
+
+
 def _chunk_line(info, p: ConvergencePreset) -> str:
     rates = [r["success_rate"] for r in info.evals if r.get("success_rate") is not None]
     done = sum(r >= p.criteria.success_rate for r in rates)
@@ -896,6 +913,7 @@ def run(
             for g in groups
         ],
     }
+    results["winjax"]["m1_curve"] = _m1_wall_curve(w, p.ppo.env_steps_per_update)
     results["agents"] = times
     results["analysis"] = analyse(p, times)
     results["analysis_updates"] = analyse(p, times, "updates")

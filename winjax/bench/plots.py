@@ -4,6 +4,8 @@
   bootstrap bands over seeds, M1 against the M2 settings.
 - ``per_demo``: time to the success threshold per demonstration (IQM with its interval; M1's as a band).
 - ``speedup_vs_n``: the M2/M1 speed-up (IQM ratio and interval) against N, one line per demonstration.
+- ``peers``: winjax's M1 against brax's PPO and PyBullet + SB3 in the same run, by env steps and by
+  wall-clock seconds.
 """
 
 from __future__ import annotations
@@ -185,9 +187,52 @@ def plot_diagnostics(results: dict, path: str) -> str | None:
     return path
 
 
+def plot_peers(results: dict, path: str) -> str | None:
+    """Success rate of winjax's M1 agents, brax's PPO and PyBullet + SB3 against env steps and against
+    wall-clock seconds (winjax and brax from their start, compile included; PyBullet's training clock)."""
+    m1 = (results.get("winjax") or {}).get("m1_curve")
+    lines = []
+    if m1:
+        lines.append((f"winjax M1 ({m1['agents']} agent(s), mean)", "k", m1, "wall_s_with_compile"))
+    brax = results.get("brax") or {}
+    if brax.get("evals"):
+        lines.append(("brax PPO", "tab:orange", _columns(brax["evals"]), "wall_s_with_compile"))
+    pyb = results.get("pybullet") or {}
+    if pyb.get("evals"):
+        lines.append(("PyBullet + SB3 PPO", "tab:green", _columns(pyb["evals"]), "wall_s"))
+    if len(lines) < 2:
+        return None
+    fig = Figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
+    threshold = results.get("criteria", {}).get("success_rate")
+    for ax, xkey, xlabel in ((axes[0], "env_steps", "env steps"), (axes[1], None, "wall-clock seconds")):
+        for label, color, data, wall in lines:
+            x = np.asarray(data[xkey if xkey else wall], float)
+            ax.plot(x, np.asarray(data["success_rate"], float), color=color, lw=1.8, label=label)
+        if threshold is not None:
+            ax.axhline(threshold, color="grey", ls=":", lw=1)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("eval success rate")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[1].set_xscale("log")
+    axes[0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(
+        f"{results['preset']} on {results['device']}: winjax against its peers, same run", fontsize=9
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _columns(rows: list[dict]) -> dict[str, list]:
+    return {k: [r.get(k) for r in rows] for k in rows[0]}
+
+
 def plot_all(results: dict, out_dir: str, name: str) -> list[str]:
     paths = [plot_curves(results, os.path.join(out_dir, f"convergence_{name}_curves.png"))]
     for fn, suffix in (
+        (plot_peers, "peers"),
         (plot_per_demo, "per_demo"),
         (plot_speedup_vs_n, "speedup_vs_n"),
         (plot_diagnostics, "demo_diagnostics"),
