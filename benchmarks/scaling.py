@@ -41,8 +41,9 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 from env_throughput import device_info, save_result, versions  # noqa: E402
 
+from winjax.bench.convergence import warp_sized_for  # noqa: E402
+
 MODES = ("strong", "weak", "seeds")
-WARP_CONTACTS_PER_ENV = 24
 TINY = (
     "env.max_steps=20",
     "ppo.num_envs=4",
@@ -112,7 +113,7 @@ def _clocks(history: dict, stop) -> dict:
     }
 
 
-def run_row(p, mode: str, k: int, total_seeds: int, budget_minutes: float | None, impl: str) -> dict:
+def run_row(p, mode: str, k: int, total_seeds: int, budget_minutes: float | None) -> dict:
     from winjax.env import make_env
     from winjax.ppo.driver import Budget, StopCriteria, train
 
@@ -120,12 +121,8 @@ def run_row(p, mode: str, k: int, total_seeds: int, budget_minutes: float | None
     seeds = total_seeds if mode == "seeds" else p.run.seeds
     config = dataclasses.replace(p.ppo, num_envs=num_envs)
     config = dataclasses.replace(config, demo_slot=min(config.demo_slot, config.batch_size))
-    env_cfg = p.env
-    if env_cfg.backend == "mjx" and impl == "warp" and env_cfg.warp_naconmax is None:
-        # Warp sizes contacts for all worlds of a call (EnvConfig.warp_naconmax): every seed's envs.
-        worlds = seeds * max(num_envs, p.run.eval_episodes)
-        env_cfg = dataclasses.replace(env_cfg, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
-    env = make_env(env_cfg)
+    # Warp sizes contacts for all worlds of a call (EnvConfig.warp_naconmax): every seed's envs.
+    env = make_env(warp_sized_for(p.env, seeds * max(num_envs, p.run.eval_episodes)))
     stop = StopCriteria(success_rate=p.run.success_threshold, patience=p.run.patience)
     minutes = budget_minutes if budget_minutes is not None else p.run.budget_minutes
     t0 = time.perf_counter()
@@ -285,7 +282,7 @@ def main(argv=None) -> dict:
                 row = dict(next(r for r in rows if r["mode"] == "strong" and r["devices"] == 1), mode="weak")
                 row["same_run_as"] = "strong k=1"
             else:
-                row = run_row(p, mode, k, total_seeds, args.budget_minutes, args.impl)
+                row = run_row(p, mode, k, total_seeds, args.budget_minutes)
             rows.append(row)
             efficiency(rows)
             print(table([row]).splitlines()[-1], flush=True)

@@ -15,7 +15,6 @@ device, versions, config and date.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import itertools
 import os
@@ -52,7 +51,7 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from winjax.bench.convergence import WARP_CONTACTS_PER_ENV, write_json
+    from winjax.bench.convergence import Criteria, eval_curves, warp_sized_for, write_json
     from winjax.bench.provenance import device_name, versions
     from winjax.bench.stats import first_sustained
     from winjax.env import make_env
@@ -62,7 +61,7 @@ def main(argv=None) -> int:
 
     grid = list(itertools.product(args.lr, args.gamma, args.log_std))
     lanes = [g for g in grid for _ in range(args.seeds)]
-    episodes = 32
+    crit = Criteria(patience=2)
     env_cfg = EnvConfig.shaped(
         backend=args.backend,
         mjx_impl=args.impl,
@@ -70,10 +69,7 @@ def main(argv=None) -> int:
         max_steps=200,
         shaping_window_rotation=args.rotation_shaping,
     )
-    if args.backend == "mjx" and args.impl == "warp":
-        worlds = len(lanes) * max(args.envs, episodes)
-        env_cfg = dataclasses.replace(env_cfg, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
-    env = make_env(env_cfg)
+    env = make_env(warp_sized_for(env_cfg, len(lanes) * max(args.envs, crit.eval_episodes)))
     ppo = PPOConfig(
         num_envs=args.envs,
         unroll_length=args.unroll,
@@ -92,8 +88,8 @@ def main(argv=None) -> int:
         clock.append(time.perf_counter() - t0)
         succ = np.array([r["success_rate"] for r in info.evals])
         print(
-            f"update {info.updates}: success mean {succ.mean():.2f}, {int(np.sum(succ >= 0.9))}/{len(succ)} "
-            f"lanes >= 0.9, {info.steps_per_s:,.0f} env steps/s, {clock[-1]:.0f}s",
+            f"update {info.updates}: success mean {succ.mean():.2f}, {int(np.sum(succ >= crit.success_rate))}"
+            f"/{len(succ)} lanes >= {crit.success_rate:g}, {info.steps_per_s:,.0f} env steps/s, {clock[-1]:.0f}s",
             file=sys.stderr,
             flush=True,
         )
@@ -104,21 +100,18 @@ def main(argv=None) -> int:
         hp,
         key=jax.random.key(0),
         seeds=len(lanes),
-        eval_every=10,
-        eval_episodes=episodes,
-        stop=driver.StopCriteria(success_rate=0.9, patience=2),
+        eval_every=crit.eval_every,
+        eval_episodes=crit.eval_episodes,
+        stop=driver.StopCriteria(success_rate=crit.success_rate, patience=crit.patience),
         progress=False,
         on_chunk=on_chunk,
     )
-    evals = res.evals
-    updates = sorted({r["update"] for r in evals})
-    per_lane = np.full((len(lanes), len(updates)), np.nan)
-    for r in evals:
-        per_lane[r["seed"], updates.index(r["update"])] = r["success_rate"]
+    curves = eval_curves(res.evals, len(lanes))
+    updates, per_lane = curves["update"].tolist(), curves["success_rate"]
     rows = []
     for i, (lr, g, s) in enumerate(grid):
         lane_ids = range(i * args.seeds, (i + 1) * args.seeds)
-        hits = [first_sustained(per_lane[j], 0.9, 2) for j in lane_ids]
+        hits = [first_sustained(per_lane[j], crit.success_rate, crit.patience) for j in lane_ids]
         reached = [updates[h] for h in hits if h is not None]
         times = [updates[h] if h is not None else args.updates for h in hits]
         rows.append(
@@ -159,7 +152,8 @@ def main(argv=None) -> int:
                 compile_s=res.compile_s,
                 wall_s=clock[-1] if clock else None,
                 settings=rows,
-                criterion="success >= 0.9 on 32 fixed starts for 2 consecutive evals (every 10 updates)",
+                criterion=f"success >= {crit.success_rate:g} on {crit.eval_episodes} fixed starts for "
+                f"{crit.patience} consecutive evals (every {crit.eval_every} updates)",
             ),
         )
         print(f"wrote {os.path.abspath(args.out)}")

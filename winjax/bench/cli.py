@@ -69,8 +69,8 @@ def resolve(args):
         names = tuple(x.strip() for x in args.strategies.split(",") if x.strip())
         if not names:
             raise ValueError("--strategies must name at least one strategy")
-        for name in names:
-            check_strategies(tuple(name.split("+")))  # raises naming the unknown or clashing part
+        for name in names:  # raises naming the unknown or clashing part
+            check_strategies(dataclasses.replace(p.ppo, demo_strategy=name).demo_strategies)
         changes["strategies"] = names
     if args.no_solo:
         changes["solo"] = False

@@ -328,7 +328,7 @@ def load_demos(p: ConvergencePreset, env):
     return demo_set
 
 
-def _curves(evals: list[dict], agents: int) -> dict[str, np.ndarray]:
+def eval_curves(evals: list[dict], agents: int) -> dict[str, np.ndarray]:
     """Eval rows into arrays ``[agents, evals]`` per metric (plus the update of each eval)."""
     updates = sorted({r["update"] for r in evals})
     index = {u: i for i, u in enumerate(updates)}
@@ -373,7 +373,7 @@ def run_group(
         on_chunk=None if progress else lambda info: log(_chunk_line(info, p)),
     )
     total_s = time.perf_counter() - t0
-    curves = _curves(result.evals, len(hps))
+    curves = eval_curves(result.evals, len(hps))
     timing = result.history["timing"]
     # The clock at each eval: training and eval seconds so far (compiles apart).
     clock = np.cumsum([t["chunk_s"] + t["eval_s"] for t in timing])
@@ -430,10 +430,15 @@ def warp_sized(p: ConvergencePreset) -> EnvConfig:
     Warp allocates contacts for all worlds of a call together (`EnvConfig.warp_naconmax`): a group
     steps ``max_agents * num_envs`` worlds in training and ``max_agents * eval_episodes`` in evals.
     """
-    e = p.env
+    worlds = min(p.max_agents, p.agents) * max(p.ppo.num_envs, p.criteria.eval_episodes)
+    return warp_sized_for(p.env, worlds)
+
+
+def warp_sized_for(e: EnvConfig, worlds: int) -> EnvConfig:
+    """``e`` with MJX Warp's contact buffer sized for ``worlds`` worlds stepped in one call (other
+    backends, and a buffer already sized, unchanged)."""
     if e.backend != "mjx" or e.mjx_impl != "warp" or e.warp_naconmax is not None:
         return e
-    worlds = min(p.max_agents, p.agents) * max(p.ppo.num_envs, p.criteria.eval_episodes)
     return dataclasses.replace(e, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
 
 
@@ -731,18 +736,19 @@ def run_pybullet(p: ConvergencePreset, log=print) -> dict:
 # Report, files and the command line.
 
 
+def _num(v, spec: str) -> str:
+    """``v`` formatted, or ``-`` where there is no number (NaN, stored as None in the JSON)."""
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
 def _f2(v) -> str:
-    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
+    return _num(v, ".2f")
 
 
 def _fmt_ci(x: dict, key: str) -> str:
-    """``value [low, high]``; one run has no interval (NaN, stored as None in the JSON)."""
-
-    def f(v):
-        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:,.0f}"
-
+    """``value [low, high]``; one run has no interval."""
     lo, hi = x[key + "_ci"]
-    return f"{f(x[key])} [{f(lo)}, {f(hi)}]"
+    return f"{_num(x[key], ',.0f')} [{_num(lo, ',.0f')}, {_num(hi, ',.0f')}]"
 
 
 def report(p: ConvergencePreset, results: dict) -> str:

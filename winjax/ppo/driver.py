@@ -422,7 +422,7 @@ def train(
         return compiled
 
     # The eval start states' keys, so `winjax eval` can score a checkpoint on the run's own starts.
-    eval_key_data = np.asarray(to_host(jax.random.key_data(eval_keys))).tolist()
+    eval_key_data = None if store is None else np.asarray(to_host(jax.random.key_data(eval_keys))).tolist()
     files = None
     if out_dir is not None and primary:
         files = records.RunFiles(out_dir, history, tensorboard=tensorboard)
