@@ -90,3 +90,19 @@ def test_rich_observations_of_demo_states_match_the_envs_own(bundled):
     assert np.abs(mine[:, 28:38] - envs[:, 28:38]).max() < 0.02
     demo_set, _ = to_demo_set(demos, rich.consts.max_delta, 64, env=rich)
     assert demo_set.obs.shape == (1, 64, rich.observation_size)
+
+
+def test_make_bundled_regenerates_a_shipped_demo_byte_for_byte(tmp_path):
+    # The generator's promise: same versions, same machine type, same bytes. Seed 5 is the shortest.
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_bundled", os.path.join(BUNDLED_DIR, "make_bundled.py")
+    )
+    make_bundled = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_bundled)
+    shipped = next(f for f in read_manifest()["files"] if f["seed"] == 5)
+    assert make_bundled.main(["--out", str(tmp_path), "--count", "1", "--first-seed", "5"]) == 0
+    made = read_manifest(str(tmp_path))["files"][0]
+    assert (made["seed"], made["length"]) == (5, shipped["length"])
+    assert sha256(str(tmp_path / "demo_00.npz")) == shipped["sha256"]

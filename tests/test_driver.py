@@ -104,12 +104,13 @@ def test_evaluate_seeds_equals_evaluate_vmapped_over_seeds():
     """The driver's eval (seeds inside, stops once all episodes ended) against `evaluate` vmapped."""
     from winjax.env import EnvConfig, make_env
     from winjax.ppo import make_ppo
-    from winjax.ppo.evaluation import evaluate, evaluate_seeds
+    from winjax.ppo.evaluation import early_exit_default, evaluate, evaluate_seeds
 
     # Collisions end every episode at its first step: the while loop stops long before 50 steps.
     env = make_env(EnvConfig(backend="c", max_steps=60, collision_margin=10.0, nthread=1))
     keys = jax.random.split(jax.random.key(1), 3)
     for e in (runs.ENV, env):
+        assert early_exit_default(e)  # on a CPU evals stop early, whatever the env
         ppo = make_ppo(e, runs.CONFIG)
         init = jax.vmap(lambda k, ppo=ppo: ppo.init(k, runs.HP).learner)
         learners = init(jax.random.split(jax.random.key(0), 2))

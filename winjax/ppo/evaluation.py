@@ -84,7 +84,9 @@ def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> Ev
     return jax.tree.map(lambda x: x[0], _evaluate(ppo, one, keys, steps, early_exit=False))
 
 
-def evaluate_seeds(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int) -> EvalMetrics:
+def evaluate_seeds(
+    ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int, early_exit: bool | None = None
+) -> EvalMetrics:
     """`evaluate` for ``S`` policies at once (``learners`` with a leading seed axis), every one from the
     same ``E`` start states, in a ``lax.while_loop`` that ends once all ``S x E`` episodes have ended.
 
@@ -92,10 +94,29 @@ def evaluate_seeds(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int
     batched condition would give every loop variable a seed axis, MJX Warp's shared contact buffer
     included, which Warp refuses. Results equal `evaluate`'s, vmapped.
 
+    Args:
+        early_exit: ``None`` (default) stops early except for MJX Warp on a GPU (see
+            `early_exit_default`); ``False`` always steps ``steps`` times (a ``lax.scan``).
+
     Returns:
         `EvalMetrics` with ``[S]`` fields.
     """
-    return _evaluate(ppo, learners, keys, steps, early_exit=True)
+    if early_exit is None:
+        early_exit = early_exit_default(ppo.env)
+    return _evaluate(ppo, learners, keys, steps, early_exit=early_exit)
+
+
+def early_exit_default(env) -> bool:
+    """Whether evals may stop early (a data-dependent ``lax.while_loop``) on this env and device.
+
+    Not for MJX Warp on a GPU, as a precaution: every GPU call since evals became ``while_loop``\ s
+    (5 of 5, H100 and H200) lost its machine before finishing, while the earlier runs, whose evals were
+    fixed-length scans of the same Warp step, ran to the end. The cause is not pinned down (a CUDA-graph
+    conditional around Warp's FFI call is one suspect); results are equal either way.
+    """
+    config = getattr(env, "config", None)
+    warp = getattr(config, "backend", None) == "mjx" and getattr(config, "mjx_impl", None) == "warp"
+    return not (warp and jax.default_backend() == "gpu")
 
 
 def _evaluate(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int, early_exit: bool) -> EvalMetrics:
