@@ -276,6 +276,10 @@ def _strategies() -> ConvergencePreset:
         brax=False,
         paper_seed0=False,
         strategies=("paper", "recompute", "recompute+dapg", "paper+sil", "paper+reset"),
+        # The reverse curriculum may move back at most N times: at HParams' default of 10 demo steps
+        # a move, N = 20 reaches 200 steps back from installation, 3 % of a 5,800-7,900-step demo.
+        # 320 a move can cover the whole demo (6,400 steps) within N.
+        hp=_gpu_hp(reset_step=320),
     )
 
 
