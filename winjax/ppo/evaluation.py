@@ -109,7 +109,7 @@ def evaluate_seeds(
 def early_exit_default(env) -> bool:
     """Whether evals may stop early (a data-dependent ``lax.while_loop``) on this env and device.
 
-    Not for MJX Warp on a GPU, as a precaution: every GPU call since evals became ``while_loop``\ s
+    Not for MJX Warp on a GPU, as a precaution: every GPU call since evals became ``while_loop`` calls
     (5 of 5, H100 and H200) lost its machine before finishing, while the earlier runs, whose evals were
     fixed-length scans of the same Warp step, ran to the end. The cause is not pinned down (a CUDA-graph
     conditional around Warp's FFI call is one suspect); results are equal either way.
