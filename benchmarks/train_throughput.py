@@ -175,6 +175,7 @@ def main(argv=None):
     p.add_argument("--no-brax", action="store_true", help="skip brax's PPO")
     p.add_argument("--no-rollout", action="store_true", help="skip rollout alone")
     p.add_argument("--contacts-per-env", type=int, default=24, help="MJX Warp contact buffer per env")
+    p.add_argument("--warp-graph-mode", default=None, help="EnvConfig.warp_graph_mode (default: MJX's)")
     p.add_argument("--out", default=None, help="JSON results path (rewritten after every row)")
     args = p.parse_args(argv)
 
@@ -186,7 +187,11 @@ def main(argv=None):
         naconmax = args.contacts_per_env * n if args.impl == "warp" else None
         return make_env(
             EnvConfig(
-                backend=args.backend, mjx_impl=args.impl, max_steps=args.max_steps, warp_naconmax=naconmax
+                backend=args.backend,
+                mjx_impl=args.impl,
+                max_steps=args.max_steps,
+                warp_naconmax=naconmax,
+                warp_graph_mode=args.warp_graph_mode,
             )
         )
 
@@ -199,6 +204,7 @@ def main(argv=None):
             "config": {
                 "backend": env.backend,
                 "impl": args.impl,
+                "warp_graph_mode": args.warp_graph_mode,
                 "substeps": env.physics.substeps,
                 "max_steps": args.max_steps,
                 "updates_per_call": args.updates_per_call,

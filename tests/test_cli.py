@@ -38,6 +38,9 @@ def test_presets_and_typed_overrides():
     assert preset("paper").ppo == dataclasses.replace(preset("paper").ppo)  # frozen, comparable
     assert preset("paper").ppo.num_envs == 1 and preset("paper").ppo.unroll_length == 4000
     assert preset("gpu").env.backend == "mjx" and preset("gpu").ppo.num_envs >= 4096
+    m1 = q.m1()  # everything but the demonstrations kept
+    assert m1.ppo.demo_slot == 0 and q.ppo.demo_slot > 0 and int(m1.hp.demo_updates) == 0
+    assert m1.hp.demo_updates.dtype == jnp.int32 and m1.ppo.num_envs == 128 and m1.env == q.env
 
 
 @pytest.mark.parametrize(

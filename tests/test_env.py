@@ -210,3 +210,13 @@ def test_rotation_shaping_counts_only_once_the_window_is_held(c_env):
     sparse[pick], sparse[end] = 1.0, 2.0
     extra = reward[: end + 1] - sparse[: end + 1]
     assert abs(extra.sum() - (phi[end] - phi[0])) < 1e-4
+
+
+def test_env_config_names_a_bad_field():
+    with pytest.raises(
+        ValueError, match=r"EnvConfig.warp_graph_mode must be None or one of .*WARP_STAGED.*'warp'"
+    ):
+        EnvConfig(warp_graph_mode="warp")
+    with pytest.raises(ValueError, match=r"EnvConfig.pickup_threshold must be positive and finite, got -0.1"):
+        EnvConfig(pickup_threshold=-0.1)
+    assert EnvConfig(warp_graph_mode="WARP_STAGED").warp_graph_mode == "WARP_STAGED"

@@ -33,6 +33,12 @@ def add_parser(sub) -> None:
         help="comma-separated demo strategies to compare, e.g. paper,recompute (default: the preset's)",
     )
     c.add_argument("--impl", choices=["jax", "warp"], default=None, help="MJX implementation (GPU presets)")
+    c.add_argument(
+        "--warp-graph-mode",
+        default=None,
+        help="who captures MJX Warp's CUDA graphs: NONE, JAX, WARP, WARP_STAGED or WARP_STAGED_EX "
+        "(default: MJX's choice, WARP on a GPU; see EnvConfig.warp_graph_mode)",
+    )
     c.add_argument("--pybullet-budget-s", type=float, default=None, help="PyBullet + SB3 training seconds")
     c.add_argument("--no-peers", action="store_true", help="skip brax and PyBullet")
     c.add_argument("--no-solo", action="store_true", help="skip the single-agent timing")
@@ -61,6 +67,8 @@ def resolve(args):
         changes["max_agents"] = args.max_agents
     if args.impl is not None:
         changes["env"] = dataclasses.replace(p.env, mjx_impl=args.impl)
+    if args.warp_graph_mode is not None:
+        changes["env"] = dataclasses.replace(changes.get("env", p.env), warp_graph_mode=args.warp_graph_mode)
     if _at_least("pybullet-budget-s", args.pybullet_budget_s, 0) is not None:
         changes["pybullet_budget_s"] = args.pybullet_budget_s or None
     if args.strategies is not None:

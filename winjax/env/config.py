@@ -7,6 +7,8 @@ import math
 
 from winjax.scene.config import SceneConfig
 
+WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")
+
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
@@ -25,6 +27,10 @@ class EnvConfig:
     # None keeps Warp's default for one world (48), which overflows, dropping contacts, on batches.
     warp_naconmax: int | None = None
     warp_njmax: int | None = None  # constraint rows per world (None: Warp's default)
+    # Who captures MJX Warp's CUDA graphs (warp.JaxCallableGraphMode): None keeps MJX's choice (WARP
+    # on a GPU: Warp re-captures whenever JAX hands it new buffer addresses); "WARP_STAGED" and
+    # "WARP_STAGED_EX" copy through stable buffers instead; "JAX" and "NONE" as Warp documents them.
+    warp_graph_mode: str | None = None
     observation: str = "paper"  # "paper" (21 numbers) or "rich" (adds velocities and relative vectors)
 
     max_steps: int = 3000  # episodes are truncated (bootstrapped) here
@@ -57,6 +63,12 @@ class EnvConfig:
     joint_noise: float = 0.02
 
     def __post_init__(self):
+        if self.warp_graph_mode is not None and self.warp_graph_mode not in WARP_GRAPH_MODES:
+            raise ValueError(
+                f"EnvConfig.warp_graph_mode must be None or one of {', '.join(WARP_GRAPH_MODES)}, "
+                f"got {self.warp_graph_mode!r}"
+            )
+
         def positive(name):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):

@@ -113,6 +113,7 @@ def make_env(config: EnvConfig | None = None) -> Env:
         config.mjx_impl,
         config.nthread or None,
         warp_sizes=dict(naconmax=config.warp_naconmax, njmax=config.warp_njmax),
+        warp_graph_mode=config.warp_graph_mode,
     )
     return Env(config=config, scene=scene, physics=physics, consts=_constants(scene, config))
 

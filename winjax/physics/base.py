@@ -32,6 +32,7 @@ def make_physics(
     impl: str = "jax",
     nthread: int | None = None,
     warp_sizes: dict | None = None,
+    warp_graph_mode: str | None = None,
 ):
     """Builds a backend for ``mj_model``.
 
@@ -43,13 +44,14 @@ def make_physics(
       impl: MJX implementation, ``"jax"`` or ``"warp"`` (GPU only).
       nthread: C backend threads (default: the CPU count).
       warp_sizes: ``naconmax``/``njmax`` for MJX Warp's ``make_data`` (None entries: Warp's defaults).
+      warp_graph_mode: a ``warp.JaxCallableGraphMode`` name for MJX Warp (None: MJX's default).
     """
     if backend == "auto":
         backend = "mjx" if jax.default_backend() == "gpu" else "c"
     if backend == "mjx":
         from winjax.physics.mjx_backend import MjxPhysics
 
-        return MjxPhysics.create(mj_model, substeps, impl, warp_sizes)
+        return MjxPhysics.create(mj_model, substeps, impl, warp_sizes, warp_graph_mode)
     if backend == "c":
         from winjax.physics.cmujoco import CPhysics
 

@@ -24,7 +24,12 @@ class MjxPhysics:
 
     @classmethod
     def create(
-        cls, mj_model: mujoco.MjModel, substeps: int, impl: str = "jax", warp_sizes: dict | None = None
+        cls,
+        mj_model: mujoco.MjModel,
+        substeps: int,
+        impl: str = "jax",
+        warp_sizes: dict | None = None,
+        warp_graph_mode: str | None = None,
     ) -> MjxPhysics:
         if impl not in ("jax", "warp"):
             raise ValueError(f"MJX impl must be 'jax' or 'warp', got {impl!r}")
@@ -42,7 +47,12 @@ class MjxPhysics:
         # resets and the Warp implementation refuses the flag, so MJX gets a copy without it.
         mj_model = copy.deepcopy(mj_model)
         mj_model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
-        model = mjx.put_model(mj_model, impl=impl)
+        graph_mode = None
+        if impl == "warp" and warp_graph_mode is not None:
+            import warp
+
+            graph_mode = getattr(warp.JaxCallableGraphMode, warp_graph_mode)
+        model = mjx.put_model(mj_model, impl=impl, graph_mode=graph_mode)
         if impl == "warp":
             model = _quiet_solver_iterations(model)
         sizes = {k: v for k, v in (warp_sizes or {}).items() if v is not None} if impl == "warp" else {}

@@ -68,6 +68,18 @@ class Preset:
     hp: HParams
     run: RunConfig
 
+    def m1(self) -> Preset:
+        """The same set-up without demonstrations (the paper's M1): no demo slot, no demo updates.
+
+        Its own program (the batch has no demo rows); to compare M1 and M2 inside one program instead,
+        keep the slot and stack ``hp.replace(demo_updates=0)`` beside the M2 hyperparameters.
+        """
+        return dataclasses.replace(
+            self,
+            ppo=dataclasses.replace(self.ppo, demo_slot=0),
+            hp=self.hp.replace(demo_updates=jnp.zeros((), jnp.int32)),
+        )
+
 
 def _quick() -> Preset:
     # Sized for a 2-core laptop: C MuJoCo, 64 envs, short episodes, and the env's potential-based
