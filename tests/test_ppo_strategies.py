@@ -4,6 +4,7 @@ strategy's start states, N = 0 == M1 bit for bit and one program for every N (ti
 import dataclasses
 import functools
 import math
+import types
 
 import jax
 import jax.numpy as jnp
@@ -126,6 +127,21 @@ def test_reset_schedule_and_curriculum():
     kept = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(1)), hp, on, flags)
     off = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(4)), hp, ~on, flags)
     assert (int(moved.back), int(kept.back), int(off.back)) == (3, 0, 0)
+
+
+def test_reset_starts_spread_over_the_window():
+    demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.arange(6.0)[None])
+    identity = types.SimpleNamespace(start_from=lambda start, key: start)  # returns the demo step
+
+    def starts(window, back):
+        hp = HParams.create(reset_window=window)
+        got = D.demo_start_state(identity, demos, hp, jnp.int32(back), jax.random.key(0), num_envs=64)
+        return set(np.asarray(got).astype(int).tolist())
+
+    assert starts(2, 2) == {3, 4, 5}  # start index 3, up to two steps later
+    assert starts(0, 2) == {3}
+    assert starts(2, 0) == {5}  # clipped to the demo's last start
+    assert starts(1, 10) == {0, 1}
 
 
 def test_episode_success_marks_rows_of_successful_episodes():

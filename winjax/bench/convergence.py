@@ -278,8 +278,9 @@ def _strategies() -> ConvergencePreset:
         strategies=("paper", "recompute", "recompute+dapg", "paper+sil", "paper+reset"),
         # The reverse curriculum may move back at most N times: at HParams' default of 10 demo steps
         # a move, N = 20 reaches 200 steps back from installation, 3 % of a 5,800-7,900-step demo.
-        # 320 a move can cover the whole demo (6,400 steps) within N.
-        hp=_gpu_hp(reset_step=320),
+        # 320 a move can cover the whole demo (6,400 steps) within N; each demo start is drawn from
+        # the last move's span (reset_window), not one state for the whole rollout.
+        hp=_gpu_hp(reset_step=320, reset_window=320),
     )
 
 

@@ -193,6 +193,9 @@ class HParams:
         reset_threshold: ``reset``: success rate of the demo-started episodes that finished in an
             update above which the start moves ``reset_step`` demo steps backwards.
         reset_step: ``reset``: demo steps the start moves back each time.
+        reset_window: ``reset``: each demo-started env begins at its own demo step, uniform in
+            ``[start, start + reset_window]`` (clipped to the demo), so a rollout's demo starts
+            spread over the part of the demo already learned; 0: all begin at the start.
         warmstart_lr: Adam step size of the behaviour-cloning and critic warm starts.
     """
 
@@ -216,6 +219,7 @@ class HParams:
     reset_fraction: jax.Array
     reset_threshold: jax.Array
     reset_step: jax.Array
+    reset_window: jax.Array
     warmstart_lr: jax.Array
 
     @classmethod
@@ -242,6 +246,7 @@ class HParams:
         reset_fraction: float = 0.5,
         reset_threshold: float = 0.5,
         reset_step: int = 10,
+        reset_window: int = 0,
         warmstart_lr: float = 1e-3,
     ) -> HParams:
         """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index)."""
@@ -268,6 +273,7 @@ class HParams:
             reset_fraction=f32(reset_fraction),
             reset_threshold=f32(reset_threshold),
             reset_step=i32(reset_step),
+            reset_window=i32(reset_window),
             warmstart_lr=f32(warmstart_lr),
         )
 

@@ -471,15 +471,30 @@ def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array
     return jnp.clip(length - 1 - back, 0, jnp.maximum(length - 1, 0))
 
 
-def demo_start_state(env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array) -> EnvState:
-    """The first `EnvState` of an episode started from the curriculum's demo state."""
+def demo_start_state(
+    env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int | None = None
+) -> EnvState:
+    """The first `EnvState` of an episode started from the curriculum's demo state.
+
+    With ``num_envs``, one start per env (leading axis ``[num_envs]``), each ``U{0..reset_window}``
+    demo steps after the curriculum's start index (clipped to the demo's last start).
+    """
     index = reset_start_index(demos, hp, back)
-    start = jax.tree.map(lambda x: x[hp.demo_index, index], demos.starts)
-    return env.start_from(start, key)
+    if num_envs is None:
+        start = jax.tree.map(lambda x: x[hp.demo_index, index], demos.starts)
+        return env.start_from(start, key)
+    key_index, key_env = jax.random.split(key)
+    length = jnp.sum(demos.start_mask[hp.demo_index].astype(jnp.int32))
+    offsets = jax.random.randint(key_index, (num_envs,), 0, jnp.maximum(hp.reset_window, 0) + 1)
+    indices = jnp.clip(index + offsets, 0, jnp.maximum(length - 1, 0))
+    starts = jax.tree.map(lambda x: x[hp.demo_index][indices], demos.starts)
+    return jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
 
 
 def reset_hook(start: EnvState, p: jax.Array):
     """The rollout's restart hook: each auto-reset becomes ``start`` with probability ``p``.
+
+    ``start`` is one state for every env, or one per env (a leading ``[B]`` axis).
 
     Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
     ResetStats, key)``. A demo start keeps the step's reward, done, truncated, terminal_obs, key and
@@ -497,7 +512,8 @@ def reset_hook(start: EnvState, p: jax.Array):
 
         def pick(fresh, old):
             mask = chosen.reshape(chosen.shape + (1,) * (old.ndim - 1))
-            return jnp.where(mask, fresh[None].astype(old.dtype), old)
+            fresh = fresh if fresh.ndim == old.ndim else fresh[None]
+            return jnp.where(mask, fresh.astype(old.dtype), old)
 
         replaced = jax.tree.map(
             pick,

@@ -401,7 +401,9 @@ class PPO:
             with jax.named_scope("ppo/demo_reset"):
                 key_reset = jax.random.fold_in(key_demo, 1)
                 key_state, key_hook = jax.random.split(key_reset)
-                start = D.demo_start_state(self.env, self.demos, hp, carry.demo_reset.back, key_state)
+                start = D.demo_start_state(
+                    self.env, self.demos, hp, carry.demo_reset.back, key_state, self.config.num_envs
+                )
                 reset_p = D.reset_probability(hp, learner.update_idx)
                 restart = D.reset_hook(start, reset_p)
                 zero = jnp.zeros((), jnp.int32)
