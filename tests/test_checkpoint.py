@@ -74,3 +74,17 @@ def test_configs_round_trip_through_json():
     env = ckpt.env_from_json(record)
     assert env.config == EnvConfig(max_steps=7)
     assert ckpt.env_to_json(FakeEnv())["kind"] == "custom"
+
+
+def test_zero_size_leaves_round_trip_through_a_store(tmp_path):
+    # MJX Warp's data has empty fields, which orbax refuses to write: they are left out and rebuilt.
+    tree = {"a": jnp.arange(3.0), "empty": jnp.zeros((0, 4), jnp.int32), "key": jax.random.key(3)}
+    flat = ckpt._flat(tree)
+    assert sorted(flat) == ["00000", "00002"]
+    abstract = jax.eval_shape(lambda: tree)
+    back = ckpt._unflat(abstract, flat)
+    assert back["empty"].shape == (0, 4) and back["empty"].dtype == jnp.int32
+    np.testing.assert_array_equal(back["a"], tree["a"])
+    np.testing.assert_array_equal(jax.random.key_data(back["key"]), jax.random.key_data(tree["key"]))
+    with pytest.raises(ValueError, match="checkpoint has 2 arrays where this run's state has 3"):
+        ckpt._unflat(jax.eval_shape(lambda: dict(tree, empty=jnp.zeros((1, 4)))), flat)

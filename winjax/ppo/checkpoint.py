@@ -24,6 +24,7 @@ latest readable one (and the leftover temporary directory is ignored and cleaned
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from collections.abc import Callable
 from typing import Any
@@ -109,8 +110,16 @@ def _is_key(x) -> bool:
 
 
 def _flat(tree) -> dict[str, jax.Array]:
+    # Zero-size leaves (MJX Warp's unused fields) are left out: orbax refuses them, and their shape
+    # alone restores them (`_unflat`).
     leaves = jax.tree.leaves(tree)
-    return {f"{i:05d}": (jax.random.key_data(x) if _is_key(x) else x) for i, x in enumerate(leaves)}
+    return {
+        f"{i:05d}": (jax.random.key_data(x) if _is_key(x) else x) for i, x in enumerate(leaves) if _stored(x)
+    }
+
+
+def _stored(x) -> bool:
+    return _is_key(x) or math.prod(x.shape) > 0
 
 
 def _abstract_flat(abstract_tree, shardings=None) -> dict[str, jax.ShapeDtypeStruct]:
@@ -118,6 +127,8 @@ def _abstract_flat(abstract_tree, shardings=None) -> dict[str, jax.ShapeDtypeStr
     shards = [None] * len(leaves) if shardings is None else jax.tree.leaves(shardings)
     out = {}
     for i, (x, s) in enumerate(zip(leaves, shards, strict=True)):
+        if not _stored(x):
+            continue
         if _is_key(x):
             data = jax.eval_shape(jax.random.key_data, x)
             out[f"{i:05d}"] = jax.ShapeDtypeStruct(data.shape, data.dtype, sharding=s)
@@ -128,13 +139,17 @@ def _abstract_flat(abstract_tree, shardings=None) -> dict[str, jax.ShapeDtypeStr
 
 def _unflat(abstract_tree, flat: dict[str, Any]):
     leaves, treedef = jax.tree.flatten(abstract_tree)
-    if len(flat) != len(leaves):
+    stored = [f"{i:05d}" for i, x in enumerate(leaves) if _stored(x)]
+    if sorted(flat) != stored:
         raise ValueError(
-            f"checkpoint has {len(flat)} arrays where this run's state has {len(leaves)}: "
+            f"checkpoint has {len(flat)} arrays where this run's state has {len(stored)}: "
             "it was written by a different env or config"
         )
     out = []
     for i, x in enumerate(leaves):
+        if not _stored(x):
+            out.append(jnp.zeros(x.shape, x.dtype))
+            continue
         v = flat[f"{i:05d}"]
         out.append(jax.random.wrap_key_data(v) if _is_key(x) else v)
     return jax.tree.unflatten(treedef, out)

@@ -511,6 +511,9 @@ def reset_hook(start: EnvState, p: jax.Array):
         ended = done & from_demo
 
         def pick(fresh, old):
+            if old.ndim == 0 or old.shape[0] != chosen.shape[0]:
+                # Not per env: MJX Warp shares some buffers (contacts, empty fields) across worlds.
+                return old
             mask = chosen.reshape(chosen.shape + (1,) * (old.ndim - 1))
             fresh = fresh if fresh.ndim == old.ndim else fresh[None]
             return jnp.where(mask, fresh.astype(old.dtype), old)
