@@ -465,28 +465,26 @@ def reset_probability(hp: HParams, update_idx: jax.Array) -> jax.Array:
     return jnp.where(update_idx < hp.demo_updates, jnp.clip(p, 0.0, 1.0), 0.0)
 
 
+def _last_start(demos: DemoSet, hp: HParams) -> jax.Array:
+    """i32[]: the index of demo ``hp.demo_index``'s last start state (0 for an empty demo)."""
+    return jnp.maximum(jnp.sum(demos.start_mask[hp.demo_index].astype(jnp.int32)) - 1, 0)
+
+
 def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array:
     """i32[]: the start state of demo ``hp.demo_index`` that ``back`` steps back from its end is."""
-    length = jnp.sum(demos.start_mask[hp.demo_index].astype(jnp.int32))
-    return jnp.clip(length - 1 - back, 0, jnp.maximum(length - 1, 0))
+    last = _last_start(demos, hp)
+    return jnp.clip(last - back, 0, last)
 
 
 def demo_start_state(
-    env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int | None = None
+    env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
 ) -> EnvState:
-    """The first `EnvState` of an episode started from the curriculum's demo state.
-
-    With ``num_envs``, one start per env (leading axis ``[num_envs]``), each ``U{0..reset_window}``
-    demo steps after the curriculum's start index (clipped to the demo's last start).
-    """
-    index = reset_start_index(demos, hp, back)
-    if num_envs is None:
-        start = jax.tree.map(lambda x: x[hp.demo_index, index], demos.starts)
-        return env.start_from(start, key)
+    """One first `EnvState` per env (leading axis ``[num_envs]``) of episodes started from the
+    curriculum's demo states: each ``U{0..reset_window}`` demo steps after the curriculum's start
+    index (clipped to the demo's last start)."""
     key_index, key_env = jax.random.split(key)
-    length = jnp.sum(demos.start_mask[hp.demo_index].astype(jnp.int32))
     offsets = jax.random.randint(key_index, (num_envs,), 0, jnp.maximum(hp.reset_window, 0) + 1)
-    indices = jnp.clip(index + offsets, 0, jnp.maximum(length - 1, 0))
+    indices = jnp.minimum(reset_start_index(demos, hp, back) + offsets, _last_start(demos, hp))
     starts = jax.tree.map(lambda x: x[hp.demo_index][indices], demos.starts)
     return jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
 
