@@ -114,8 +114,8 @@ def early_exit_default(env) -> bool:
     fixed-length scans of the same Warp step, ran to the end. The cause is not pinned down (a CUDA-graph
     conditional around Warp's FFI call is one suspect); results are equal either way.
     """
-    config = getattr(env, "config", None)
-    warp = getattr(config, "backend", None) == "mjx" and getattr(config, "mjx_impl", None) == "warp"
+    # The built physics, not the config: ``backend="auto"`` becomes MJX on a GPU.
+    warp = getattr(getattr(env, "physics", None), "impl", None) == "warp"
     return not (warp and jax.default_backend() == "gpu")
 
 
