@@ -100,6 +100,30 @@ def test_eval_reads_the_window_task_flags():
     np.testing.assert_allclose(float(ev.episode_return), 0.0, atol=1e-6)
 
 
+def test_parked_evals_score_as_unparked_ones():
+    """Ended eval episodes sit at their start (cheap physics) instead of where they ended: same scores."""
+    from winjax.env import EnvConfig, make_env
+    from winjax.ppo import make_ppo
+    from winjax.ppo.evaluation import _evaluate
+
+    # Margin 0.3 m: some starts collide at once, others run on; every step is a chance to end.
+    env = make_env(EnvConfig(backend="c", max_steps=8, collision_margin=0.3, nthread=1))
+    ppo = make_ppo(env, runs.CONFIG)
+    learners = jax.vmap(lambda k: ppo.init(k, runs.HP).learner)(jax.random.split(jax.random.key(0), 2))
+    keys = jax.random.split(jax.random.key(3), 4)
+    got = {
+        park: jax.jit(lambda lr, park=park: _evaluate(ppo, lr, keys, 6, early_exit=False, park_ended=park))(
+            learners
+        )
+        for park in (True, False)
+    }
+    assert 0.0 < float(np.mean(got[True].ended)) and float(np.min(got[True].episode_length)) < 6
+    for name, w in vars(got[False]).items():
+        np.testing.assert_allclose(
+            np.asarray(getattr(got[True], name)), np.asarray(w), rtol=1e-6, err_msg=name
+        )
+
+
 def test_evaluate_seeds_equals_evaluate_vmapped_over_seeds():
     """The driver's eval (seeds inside, stops once all episodes ended) against `evaluate` vmapped."""
     from winjax.env import EnvConfig, make_env

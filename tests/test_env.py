@@ -123,6 +123,26 @@ def test_autoreset_fresh_starts_and_terminal_obs():
     assert len({tuple(np.round(o[7:9], 5)) for o in starts[1]}) == 4
 
 
+def test_restart_where_puts_masked_envs_back_at_their_start():
+    """The eval's parking: masked envs get the start's physics, step 0 and fresh flags; others keep all."""
+    from winjax.env.core import restart_where
+
+    env = make_env(EnvConfig(backend="c", max_steps=50, collision_margin=10.0, nthread=1))
+    first = jax.vmap(env.reset)(jax.random.split(jax.random.key(2), 2))
+    moved = jax.jit(jax.vmap(lambda s, a: step(env, s, a)))(first, jnp.ones((2, 7)))
+    assert np.asarray(moved.task.collided).all() and np.asarray(moved.step).tolist() == [1, 1]
+    mask = jnp.array([True, False])
+    out = jax.jit(jax.vmap(lambda s, f, m: restart_where(env, s, f.physics, m)))(moved, first, mask)
+    np.testing.assert_array_equal(np.asarray(out.physics.qpos[0]), np.asarray(first.physics.qpos[0]))
+    np.testing.assert_array_equal(np.asarray(out.obs[0]), np.asarray(first.obs[0]))
+    np.testing.assert_array_equal(np.asarray(out.physics.qpos[1]), np.asarray(moved.physics.qpos[1]))
+    assert np.asarray(out.step).tolist() == [0, 1]
+    assert np.asarray(out.task.collided).tolist() == [False, True]
+    # What describes the step just taken stays: the reward and done of the ended episode.
+    np.testing.assert_array_equal(np.asarray(out.reward), np.asarray(moved.reward))
+    assert np.asarray(out.done).all()
+
+
 def test_nan_physics_is_reset_and_counted():
     env = make_env(EnvConfig(backend="c"))
     state = env.reset(jax.random.key(2))

@@ -323,25 +323,32 @@ def step_autoreset(env: Env, state: EnvState, action: jax.Array) -> EnvState:
     """``step``, then a finished episode restarts from a fresh random start (a new key each time).
 
     The returned state describes the new episode, with ``done``, ``truncated``, ``reward`` and
-    ``terminal_obs`` of the step that ended the old one. Only the state arrays a reset writes are
-    selected (``StartState``, plus the time and the solver's warm start): the derived fields are
-    recomputed by the next physics step, and not copying them keeps auto-reset cheap on big batches.
+    ``terminal_obs`` of the step that ended the old one (see `restart_where`).
     """
     nxt = step(env, state, action)
     key_start, key_next = jax.random.split(nxt.key)
-    start = draw_start(env, key_start)
-    pick = lambda a, b: jnp.where(nxt.done, a, b)  # noqa: E731
-    fields = {f: pick(getattr(start, f), getattr(nxt.physics, f)) for f in StartState.__dataclass_fields__}
-    fields["time"] = pick(jnp.zeros_like(nxt.physics.time), nxt.physics.time)
-    if hasattr(nxt.physics, "qacc_warmstart"):
+    return restart_where(env, nxt, draw_start(env, key_start), nxt.done).replace(key=key_next)
+
+
+def restart_where(env: Env, state: EnvState, start, mask: jax.Array) -> EnvState:
+    """``state``, or where ``mask`` holds the first state of an episode at ``start`` (a `StartState`).
+
+    Only the arrays a reset writes are selected (``StartState``, plus the time and the solver's warm
+    start): the derived fields are recomputed by the next physics step, and not copying them keeps
+    this cheap on big batches. ``reward``, ``done``, ``truncated``, ``terminal_obs``, ``key`` and
+    ``nonfinite`` stay ``state``'s.
+    """
+    pick = lambda a, b: jnp.where(mask, a, b)  # noqa: E731
+    fields = {f: pick(getattr(start, f), getattr(state.physics, f)) for f in StartState.__dataclass_fields__}
+    fields["time"] = pick(jnp.zeros_like(state.physics.time), state.physics.time)
+    if hasattr(state.physics, "qacc_warmstart"):
         fields["qacc_warmstart"] = pick(
-            jnp.zeros_like(nxt.physics.qacc_warmstart), nxt.physics.qacc_warmstart
+            jnp.zeros_like(state.physics.qacc_warmstart), state.physics.qacc_warmstart
         )
-    physics = nxt.physics.replace(**fields)
-    return nxt.replace(
+    physics = state.physics.replace(**fields)
+    return state.replace(
         physics=physics,
-        obs=pick(observe(env, physics), nxt.obs),
-        step=pick(jnp.zeros_like(nxt.step), nxt.step),
-        task=jax.tree.map(pick, _task0(), nxt.task),
-        key=key_next,
+        obs=pick(observe(env, physics), state.obs),
+        step=pick(jnp.zeros_like(state.step), state.step),
+        task=jax.tree.map(pick, _task0(), state.task),
     )

@@ -51,18 +51,24 @@ def has_task_flags(env) -> bool:
 
 
 def _raw_step(env):
-    """The step without auto-reset where the env has one, so an ended episode's flags stay readable.
+    """The step without auto-reset where the env has one, so an ended episode's flags stay readable,
+    and how an ended episode is parked (None: it goes on with the env's own step).
 
     The window env's auto-reset replaces ``task`` by the next episode's, and installation and collision
-    always end an episode, so their flags would never be seen after an auto-resetting step.
+    always end an episode, so their flags would never be seen after an auto-resetting step. Once its
+    flags are read, an ended window episode is put back at its start state each step: it is masked out
+    anyway, and left where it ended (a welded window pressed into its frame, an arm against the
+    window) it would keep the contact solver busy for the rest of a fixed-length eval.
     """
     try:
         from winjax.env import core
     except ImportError:  # pragma: no cover - the env package needs mujoco
-        return env.step
+        return env.step, None
     if isinstance(env, core.Env):
-        return lambda state, action: core.step(env, state, action)
-    return env.step
+        return (lambda state, action: core.step(env, state, action)), (
+            lambda state, first, ended: core.restart_where(env, state, first.physics, ended)
+        )
+    return env.step, None
 
 
 def evaluate(ppo: PPO, learner: LearnerState, keys: jax.Array, steps: int) -> EvalMetrics:
@@ -119,11 +125,15 @@ def early_exit_default(env) -> bool:
     return not (warp and jax.default_backend() == "gpu")
 
 
-def _evaluate(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int, early_exit: bool) -> EvalMetrics:
+def _evaluate(
+    ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int, early_exit: bool, park_ended: bool = True
+) -> EvalMetrics:
     env = ppo.env
     n_seeds = jax.tree.leaves(learners)[0].shape[0]
-    step_env = jax.vmap(jax.vmap(_raw_step(env)))
+    raw_step, park = _raw_step(env)
+    step_env = jax.vmap(jax.vmap(raw_step))
     state: EnvState = jax.vmap(jax.vmap(env.reset))(jnp.stack([keys] * n_seeds))
+    first = state
     flags = all(hasattr(state.task, name) for name in TASK_FLAGS)
     shaped = hasattr(state.task, "potential") and hasattr(state.task, "has_potential")
     zeros_b = jnp.zeros((n_seeds, keys.shape[0]), bool)
@@ -146,6 +156,8 @@ def _evaluate(ppo: PPO, learners: LearnerState, keys: jax.Array, steps: int, ear
             grasped = jnp.where(alive, nxt.task.grasped, grasped)
             collided = jnp.where(alive, nxt.task.collided, collided)
         alive = alive & ~nxt.done
+        if park is not None and park_ended:
+            nxt = jax.vmap(jax.vmap(park))(nxt, first, ~alive)
         return (t + 1, nxt, alive, ret, task_ret, length, installed, grasped, collided)
 
     start = (
