@@ -11,10 +11,10 @@ convergence preset with MJX Warp's contact buffer sized as the benchmark sizes i
     frame, where eval episodes that installed or collided stay when they are not parked).
 
 Each program is compiled apart (``.lower().compile()``) and timed as the best of ``--reps`` calls.
-With ``--calls N`` the eval program alone is called N times, each call after a fresh device
-allocation of another size (as a training chunk's outputs shift the allocator between the driver's
-evals), and every call's time is kept: MJX Warp's default graph mode replays a captured CUDA graph
-only for the buffer addresses it was captured with. Prints ms per step and writes JSON (device,
+With ``--calls N`` the eval program alone is called N times back to back, then N times with a
+training update of every agent before each call (the driver's pattern), and every call's time is
+kept: MJX Warp's default graph mode replays a captured CUDA graph only for the buffer addresses it
+was captured with. Prints ms per step and writes JSON (device,
 versions, config, date) to ``--out``.
 
 Usage:
@@ -59,11 +59,12 @@ def timed(fn, args, steps: int, reps: int) -> dict:
     return {"compile_s": compile_s, "run_s": run_s, "ms_per_step": 1e3 * run_s / steps}
 
 
-def call_by_call(compiled, args, steps: int, calls: int) -> dict:
-    """Seconds of each of ``calls`` calls, the first included, with the allocator moved before each."""
-    kept, times = [], []
-    for i in range(calls):
-        kept.append(jax.block_until_ready(jnp.zeros((1 + 7919 * (i + 1),), jnp.float32)))
+def call_by_call(compiled, args, steps: int, calls: int, between=None) -> dict:
+    """Seconds of each of ``calls`` eval calls (the first included); ``between()`` runs before each."""
+    times = []
+    for _ in range(calls):
+        if between is not None:
+            between()
         t = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t)
@@ -89,11 +90,25 @@ def measure(p, graph_mode: str | None, agents: int, episodes: int, steps: int, r
     eval_keys = jax.random.split(jax.random.key(1), episodes)
     row = {"graph_mode": graph_mode, "worlds": agents * episodes, "warp_naconmax": env_config.warp_naconmax}
     if calls:
-        fn = jax.jit(lambda lr, k: _evaluate(ppo, lr, k, steps, early_exit=False))
-        t = time.perf_counter()
-        compiled = fn.lower(learners, eval_keys).compile()
-        row["eval_calls"] = dict(call_by_call(compiled, (learners, eval_keys), steps, calls))
-        row["eval_calls"]["compile_s"] = time.perf_counter() - t
+        # The driver's pattern: a training update of every agent between evals, its carry donated.
+        trainer = make_ppo(env, dataclasses.replace(p.ppo, demo_slot=0))
+        carry = jax.jit(jax.vmap(lambda k: trainer.init(k, hp)))(jax.random.split(jax.random.key(0), agents))
+        update = jax.jit(jax.vmap(lambda c: trainer.update(c, hp)[0]), donate_argnums=0)
+        box = [update(carry)]
+
+        def train_once():
+            box[0] = jax.block_until_ready(update(box[0]))
+
+        fn = jax.jit(lambda lr, k: _evaluate(trainer, lr, k, steps, early_exit=False))
+        compiled = fn.lower(box[0].learner, eval_keys).compile()
+        row["eval_calls_back_to_back"] = call_by_call(compiled, (box[0].learner, eval_keys), steps, calls)
+        times = []
+        for _ in range(calls):
+            train_once()
+            t = time.perf_counter()
+            jax.block_until_ready(compiled(box[0].learner, eval_keys))
+            times.append(time.perf_counter() - t)
+        row["eval_calls_after_update"] = {"call_s": times, "ms_per_step": 1e3 * min(times) / steps}
         return row
 
     for park in (True, False):
@@ -174,11 +189,9 @@ def main(argv=None):
         rows.append(row)
         cells = "  ".join(f"{k} {v['ms_per_step']:.2f}" for k, v in row.items() if isinstance(v, dict))
         print(f"graph mode {mode}: ms/step  {cells}", flush=True)
-        if "eval_calls" in row:
-            print(
-                f"graph mode {mode}: eval call s  {[round(x, 3) for x in row['eval_calls']['call_s']]}",
-                flush=True,
-            )
+        for name, v in row.items():
+            if name.startswith("eval_calls"):
+                print(f"graph mode {mode}: {name} s  {[round(x, 3) for x in v['call_s']]}", flush=True)
         if args.out:
             save_result(
                 args.out,

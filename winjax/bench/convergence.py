@@ -447,6 +447,24 @@ def warp_sized_for(e: EnvConfig, worlds: int) -> EnvConfig:
     return dataclasses.replace(e, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
 
 
+def warm_up(env) -> float:
+    """Seconds to build and load MJX Warp's CUDA kernels for ``env`` (0 for other physics).
+
+    Warp compiles its kernels on their first launch, not when XLA compiles the program: on a machine
+    without Warp's kernel cache that was 100-130 s (H100), paid by whichever chunk runs first. A
+    two-env reset and step launch them all once, so the groups' clocks count training, not the build
+    (reported apart, like compile time).
+    """
+    if getattr(getattr(env, "physics", None), "impl", None) != "warp":
+        return 0.0
+    import jax
+
+    t0 = time.perf_counter()
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 2))
+    jax.block_until_ready(jax.jit(jax.vmap(env.step))(state, jax.numpy.zeros((2, env.action_size))))
+    return time.perf_counter() - t0
+
+
 def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=print, on_group=None) -> dict:
     """Trains every agent of the preset; per agent its curves, and per group its clock and compile.
 
@@ -461,7 +479,11 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
     demos = load_demos(p, env)
     agents = [(s, k) for s in settings for k in range(p.seeds)]
     hps = agent_hparams(p, [s for s, _ in agents])
-    run = {"env": env, "settings": settings, "agents": agents, "groups": []}
+    run = {"env": env, "settings": settings, "agents": agents, "groups": [], "warmup_s": warm_up(env)}
+    if run["warmup_s"]:
+        log(
+            f"winjax: MJX Warp kernels built and loaded in {run['warmup_s']:.1f}s (not counted in the clocks)"
+        )
     size = min(p.max_agents, len(agents))
     for strategy in p.strategies:
         ids = [i for i, (s, _) in enumerate(agents) if s.strategy == strategy]
@@ -791,6 +813,7 @@ def report(p: ConvergencePreset, results: dict) -> str:
     lines.append(
         f"\nwinjax: {w['agents']} agents in {w['groups_run']} group(s) of one program, compile {w['compile_s']:.1f}s, "
         f"run {w['run_s']:.1f}s, {w['env_steps_per_s']:,.0f} env steps/s (all agents, learning included)"
+        + (f"; MJX Warp kernel build {w['warp_build_s']:.1f}s before it" if w.get("warp_build_s") else "")
     )
     if "solo" in results:
         s = results["solo"]
@@ -905,6 +928,7 @@ def run(
         "agents": len(w["agents"]),
         "groups_run": len(groups),
         "compile_s": sum(g["compile_s"] for g in groups),
+        "warp_build_s": w["warmup_s"],
         "run_s": run_s,
         "total_s": sum(g["total_s"] for g in groups),
         "env_steps_per_s": n_steps / run_s if run_s else math.nan,
@@ -979,6 +1003,7 @@ def run_solo(p: ConvergencePreset, seed: int, progress: bool, log=print) -> dict
         "setting": p.solo_setting.name,
         "ppo": dataclasses.asdict(solo.ppo),
         "compile_s": g["compile_s"],
+        "warp_build_s": w["warmup_s"],
         "wall_s_total_with_setup": wall,
         "reached": t["reached"],
         "time_to_success": t,
