@@ -90,6 +90,14 @@ def test_rich_observations_of_demo_states_match_the_envs_own(bundled):
     assert np.abs(mine[:, 28:38] - envs[:, 28:38]).max() < 0.02
     demo_set, _ = to_demo_set(demos, rich.consts.max_delta, 64, env=rich)
     assert demo_set.obs.shape == (1, 64, rich.observation_size)
+    # A replayed step rebuilt as an EnvState (welds included): the same state, before and after pickup.
+    pick = int(ep["key_states"][1])
+    for t in (pick // 2, len(rep.obs) - 1):
+        obs = np.asarray(rep.state(rich, t).obs)
+        np.testing.assert_allclose(obs[:28], rep.obs[t, :28], atol=1e-6)
+        assert obs[-1] == rep.obs[t, -1] == float(t >= pick - 1)
+    with pytest.raises(IndexError, match="of a replay of"):
+        rep.state(rich, len(rep.obs))
 
 
 def test_make_bundled_regenerates_a_shipped_demo_byte_for_byte(tmp_path):

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from winjax.demos.recorder import initial_state
+from winjax.demos.recorder import initial_state, state_from_arrays
 from winjax.demos.schema import Demos
 from winjax.env import core
 
@@ -29,6 +29,8 @@ class Replay:
         qvel: f32[T, nv].
         rewards: f32[T].
         terminated, truncated, grasped, installed, collided: bool[T], after each step.
+        qpos, ctrl, eq_active, mocap_pos, mocap_quat: the rest of the physics state after each step,
+            so that `state` can rebuild it.
     """
 
     obs: np.ndarray
@@ -39,6 +41,19 @@ class Replay:
     grasped: np.ndarray
     installed: np.ndarray
     collided: np.ndarray
+    qpos: np.ndarray
+    ctrl: np.ndarray
+    eq_active: np.ndarray
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+
+    def state(self, env, t: int):
+        """The `EnvState` after replayed step ``t`` (welds included), e.g. to render or to start from."""
+        if not -len(self.obs) <= t < len(self.obs):
+            raise IndexError(f"step {t} of a replay of {len(self.obs)} steps")
+        return state_from_arrays(
+            env, self.qpos[t], self.qvel[t], self.ctrl[t], self.eq_active[t], self.mocap_pos[t], self.mocap_quat[t]
+        )
 
 
 @functools.lru_cache(maxsize=4)
@@ -56,6 +71,11 @@ def _scan(env):
                 t.grasped,
                 t.installed,
                 t.collided,
+                s.physics.qpos,
+                s.physics.ctrl,
+                s.physics.eq_active,
+                s.physics.mocap_pos,
+                s.physics.mocap_quat,
             )
 
         return jax.lax.scan(body, state, actions)[1]
