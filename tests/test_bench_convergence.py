@@ -107,6 +107,37 @@ def test_strategies_are_compared_with_m1_and_paper(quick):
     assert "strategies (M2 runs pooled" in lines[-1]
 
 
+def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
+    """Strategies split over two calls: each file has its own M1, pooled as more seeds."""
+    p, _, out, _ = quick
+    with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
+        saved = json.load(f)
+    paths = []
+    for name in ("paper", "recompute+dapg"):
+        part = dict(saved, agents=[a for a in saved["agents"] if a["demo"] is None or a["strategy"] == name])
+        paths.append(str(tmp_path / f"{name}.json"))
+        with open(paths[-1], "w") as f:
+            json.dump(part, f)
+    lines = []
+    merged = convergence.merge_results(paths, str(tmp_path / "merged"), log=lines.append)
+    success = merged["analysis"]["settings"]["success"]
+    assert success["M1"]["summary"]["n"] == 2 * p.seeds
+    assert success["M2 d0 N2 recompute+dapg"]["summary"]["n"] == p.seeds
+    assert "vs_paper" in merged["analysis"]["strategies"]["success"]["recompute+dapg N2"]
+    assert [s["strategies"] for s in merged["sources"]] == [["paper"], ["recompute+dapg"]]
+    assert os.path.exists(tmp_path / "merged" / "convergence_cpu-quick.json") and merged["plots"]
+    assert "strategies (M2 runs pooled" in lines[-1]
+    bad = dict(saved, criteria=dict(saved["criteria"], patience=9))
+    with open(tmp_path / "bad.json", "w") as f:
+        json.dump(bad, f)
+    with pytest.raises(ValueError, match="bad.json: criteria differs"):
+        convergence.merge_results([paths[0], str(tmp_path / "bad.json")], None, log=lines.append)
+    with pytest.raises(ValueError, match="nope.json: not a readable"):
+        convergence.merge_results([paths[0], str(tmp_path / "nope.json")], None, log=lines.append)
+    with pytest.raises(ValueError, match="at least two"):
+        convergence.merge_results(paths[:1], None, log=lines.append)
+
+
 def test_report_and_peers(quick):
     _, r, _, lines = quick
     text = lines[-1]

@@ -43,6 +43,14 @@ def add_parser(sub) -> None:
     c.add_argument("--no-peers", action="store_true", help="skip brax and PyBullet")
     c.add_argument("--no-solo", action="store_true", help="skip the single-agent timing")
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
+    c.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        default=None,
+        help="runs nothing: pools the result files of several runs of one preset (e.g. its strategies "
+        "split over calls) into one analysis, report and plots under --out",
+    )
     c.set_defaults(fn=cmd_convergence)
 
 
@@ -97,10 +105,7 @@ def enable_compilation_cache() -> None:
 
 
 def cmd_convergence(args) -> int:
-    from winjax.bench.convergence import run
-
-    p = resolve(args)
-    enable_compilation_cache()
+    from winjax.bench.convergence import merge_results, run
 
     def log(line: str) -> None:
         # Progress lines to stderr; the report to stdout.
@@ -109,6 +114,12 @@ def cmd_convergence(args) -> int:
             file=sys.stderr if line.startswith(("winjax:", "brax:", "pybullet")) else sys.stdout,
             flush=True,
         )
+
+    if args.merge:
+        merge_results(args.merge, args.out, log)
+        return 0
+    p = resolve(args)
+    enable_compilation_cache()
 
     run(p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log)
     return 0

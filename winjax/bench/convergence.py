@@ -1073,3 +1073,123 @@ def _demo_diagnostics(w: dict) -> dict:
             for k in keys:
                 d[k].append(r.get(k))
     return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# Results of several runs of one preset (e.g. its strategies split over GPU calls) as one analysis.
+
+_SAME_ACROSS_RUNS = ("preset", "criteria")
+_SAME_CONFIG = ("env", "hp", "seeds", "demos", "n_values", "budget_updates", "max_agents")
+
+
+def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
+    """Pools the agents of several result files of one preset and analyses them together.
+
+    Each file must come from the same preset, criteria and configuration (learner strategy apart): a
+    setting run in several files (M1 in each call, say) pools its runs as more seeds. Learning curves
+    are per setting; one run in several files keeps the first file's curve. Writes
+    ``convergence_<preset>.json`` (with ``sources``: each file's device, date and winjax block) and
+    its plots to ``out_dir``, logs the report, and returns the merged results.
+    """
+    loaded = []
+    for path in paths:
+        try:
+            with open(path) as f:
+                loaded.append((path, json.load(f)))
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: not a readable results JSON ({e})") from e
+    if len(loaded) < 2:
+        raise ValueError(f"merging needs at least two result files, got {len(loaded)}")
+    first_path, first = loaded[0]
+    for path, r in loaded:
+        for key in ("preset", "criteria", "config", "agents"):
+            if key not in r:
+                raise ValueError(f"{path}: no {key!r} field: not a finished convergence result")
+        for key in _SAME_ACROSS_RUNS:
+            if r[key] != first[key]:
+                raise ValueError(f"{path}: {key} differs from {first_path}'s: {r[key]!r} vs {first[key]!r}")
+        for key in _SAME_CONFIG:
+            if r["config"].get(key) != first["config"].get(key):
+                raise ValueError(f"{path}: config.{key} differs from {first_path}'s")
+    devices = {r["device"] for _, r in loaded}
+    if len(devices) > 1:
+        log(
+            f"winjax: warning: the files come from different devices ({', '.join(sorted(devices))}): "
+            "compare wall-clock seconds within a file only"
+        )
+    times, seen = [], {}
+    for i, (_, r) in enumerate(loaded):
+        for row in r["agents"]:
+            times.append(dict(row, source=i))
+    strategies = []
+    for row in times:
+        if row["demo"] is not None and row["strategy"] not in strategies:
+            strategies.append(row["strategy"])
+    p = dataclasses.replace(preset(first["preset"]), strategies=tuple(strategies) or ("paper",))
+    mine = json.loads(json.dumps(dataclasses.asdict(p.criteria)))  # tuples as the file has lists
+    if {k: first["criteria"].get(k) for k in mine} != mine:
+        raise ValueError(
+            f"{first_path}: its criteria are not the {p.name} preset's of this version of winjax "
+            f"({ {k: first['criteria'].get(k) for k in mine} } vs {mine})"
+        )
+    if "M1" not in {row["setting"] for row in times}:
+        raise ValueError("none of the files has M1 runs: the speed-ups need them")
+    curves = {
+        "updates": first["curves"]["updates"],
+        "env_steps": first["curves"]["env_steps"],
+        "settings": {},
+    }
+    diagnostics = {}
+    for _, r in loaded:
+        for name, c in r["curves"]["settings"].items():
+            seen.setdefault(name, 0)
+            seen[name] += 1
+            curves["settings"].setdefault(name, c)
+        for name, d in (r.get("demo_diagnostics") or {}).items():
+            diagnostics.setdefault(name, d)
+    results = {
+        "preset": first["preset"],
+        "description": first["description"] + f" (merged from {len(loaded)} runs)",
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "device": " / ".join(sorted(devices)),
+        "versions": first["versions"],
+        "config": dict(first["config"], strategies=list(p.strategies)),
+        "criteria": first["criteria"],
+        "sources": [
+            {
+                "file": os.path.basename(path),
+                "date": r["date"],
+                "device": r["device"],
+                "versions": r["versions"],
+                "strategies": sorted({row["strategy"] for row in r["agents"] if row["demo"] is not None}),
+                "winjax": r.get("winjax"),
+            }
+            for path, r in loaded
+        ],
+        "agents": times,
+        "analysis": analyse(p, times),
+        "analysis_updates": analyse(p, times, "updates"),
+        "curves": curves,
+        "curves_note": "a setting run in several files shows the first file's curve: "
+        + ", ".join(f"{k} ({v} files)" for k, v in seen.items() if v > 1),
+        "demo_diagnostics": diagnostics,
+    }
+    w = [r["winjax"] for _, r in loaded if r.get("winjax")]
+    run_s = sum(x["run_s"] for x in w)
+    results["winjax"] = {
+        "agents": len(times),
+        "groups_run": sum(x["groups_run"] for x in w),
+        "compile_s": sum(x["compile_s"] for x in w),
+        "warp_build_s": sum(x.get("warp_build_s") or 0.0 for x in w),
+        "run_s": run_s,
+        "env_steps_per_s": sum(x["env_steps_per_s"] * x["run_s"] for x in w) / run_s if run_s else math.nan,
+    }
+    results = _finite(results)
+    if out_dir:
+        from winjax.bench import plots
+
+        os.makedirs(out_dir, exist_ok=True)
+        write_json(os.path.join(out_dir, f"convergence_{p.name}.json"), results)
+        results["plots"] = plots.plot_all(results, out_dir, p.name)
+    log(report(p, results))
+    return results

@@ -52,7 +52,13 @@ class Replay:
         if not -len(self.obs) <= t < len(self.obs):
             raise IndexError(f"step {t} of a replay of {len(self.obs)} steps")
         return state_from_arrays(
-            env, self.qpos[t], self.qvel[t], self.ctrl[t], self.eq_active[t], self.mocap_pos[t], self.mocap_quat[t]
+            env,
+            self.qpos[t],
+            self.qvel[t],
+            self.ctrl[t],
+            self.eq_active[t],
+            self.mocap_pos[t],
+            self.mocap_quat[t],
         )
 
 
