@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--rotation-shaping", type=float, default=0.0, help="EnvConfig.shaping_window_rotation [per radian]"
     )
+    ap.add_argument("--max-steps", type=int, default=200, help="episode time limit (control steps)")
     ap.add_argument("--out", default=None, help="JSON path (default: none)")
     args = ap.parse_args(argv)
 
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
         backend=args.backend,
         mjx_impl=args.impl,
         observation="rich",
-        max_steps=200,
+        max_steps=args.max_steps,
         shaping_window_rotation=args.rotation_shaping,
     )
     env = make_env(warp_sized_for(env_cfg, len(lanes) * max(args.envs, crit.eval_episodes)))
