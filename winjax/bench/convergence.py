@@ -1134,14 +1134,14 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
         )
     if "M1" not in {row["setting"] for row in times}:
         raise ValueError("none of the files has M1 runs: the speed-ups need them")
-    curves = {
-        "updates": first["curves"]["updates"],
-        "env_steps": first["curves"]["env_steps"],
-        "settings": {},
-    }
+    with_curves = [r["curves"] for _, r in loaded if r.get("curves")]
+    if not with_curves:
+        raise ValueError("none of the files has learning curves (partial results only)")
+    curves = {"updates": with_curves[0]["updates"], "env_steps": with_curves[0]["env_steps"], "settings": {}}
     diagnostics = {}
     for _, r in loaded:
-        for name, c in r["curves"]["settings"].items():
+        # A partial file (a run cut after some groups) has its agents' times but no curves.
+        for name, c in (r.get("curves") or {"settings": {}})["settings"].items():
             seen.setdefault(name, 0)
             seen[name] += 1
             curves["settings"].setdefault(name, c)
@@ -1162,6 +1162,7 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
                 "device": r["device"],
                 "versions": r["versions"],
                 "strategies": sorted({row["strategy"] for row in r["agents"] if row["demo"] is not None}),
+                "partial": "curves" not in r,
                 "winjax": r.get("winjax"),
             }
             for path, r in loaded
