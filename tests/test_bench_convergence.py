@@ -115,6 +115,8 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     paths = []
     for name in ("paper", "recompute+dapg"):
         part = dict(saved, agents=[a for a in saved["agents"] if a["demo"] is None or a["strategy"] == name])
+        if name != "paper":  # as a run cut after its first group leaves it: times, no curves
+            part = {k: v for k, v in part.items() if k not in ("curves", "winjax")}
         paths.append(str(tmp_path / f"{name}.json"))
         with open(paths[-1], "w") as f:
             json.dump(part, f)
@@ -125,6 +127,7 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     assert success["M2 d0 N2 recompute+dapg"]["summary"]["n"] == p.seeds
     assert "vs_paper" in merged["analysis"]["strategies"]["success"]["recompute+dapg N2"]
     assert [s["strategies"] for s in merged["sources"]] == [["paper"], ["recompute+dapg"]]
+    assert [s["partial"] for s in merged["sources"]] == [False, True]
     assert os.path.exists(tmp_path / "merged" / "convergence_cpu-quick.json") and merged["plots"]
     assert "strategies (M2 runs pooled" in lines[-1]
     bad = dict(saved, criteria=dict(saved["criteria"], patience=9))
