@@ -74,6 +74,46 @@ def test_help_shows_every_default(capsys):
     assert "the run's own eval starts (default: None)" in " ".join(capsys.readouterr().out.split())
 
 
+def test_every_subcommand_help_lists_every_option_with_its_default():
+    """Walks the whole ``winjax`` parser tree: each option has a help text, so --help shows its default."""
+    import argparse
+
+    def walk(parser, path):
+        yield path, parser
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from walk(sub, path + [name])
+
+    seen = set()
+    for path, parser in walk(cli.build_parser(), ["winjax"]):
+        seen.add(" ".join(path))
+        if len(path) > 1:
+            assert parser.formatter_class is argparse.ArgumentDefaultsHelpFormatter, path
+        for action in parser._actions:
+            if (
+                isinstance(action, (argparse._HelpAction, argparse._SubParsersAction))
+                or not action.option_strings
+            ):
+                continue
+            assert action.help, (
+                f"{' '.join(path)} {action.option_strings[0]} has no help (so no default shown)"
+            )
+    for command in (
+        "train",
+        "eval",
+        "render",
+        "demos record",
+        "demos check",
+        "demos import",
+        "demos export",
+        "bench env",
+        "bench train",
+        "bench convergence",
+    ):
+        assert f"winjax {command}" in seen, command
+
+
 def test_show_prints_the_resolved_settings(capsys):
     assert cli.main(["train", "--preset", "paper", "--show", "--seeds", "3", "--demo-updates", "5"]) == 0
     shown = json.loads(capsys.readouterr().out)
@@ -123,3 +163,35 @@ def test_train_resume_and_eval_end_to_end(tmp_path, capsys):
     for name in ("episode_return", "task_return", "episode_length", "pickup_rate"):
         assert row[name] == pytest.approx(last[name], rel=1e-6, abs=1e-7), name
     assert cli.main(["eval", "--checkpoint", str(tmp_path / "missing")]) == 2
+
+
+def test_demos_export_then_import_round_trips_and_refuses_the_wrong_direction(tmp_path, capsys):
+    from winjax.demos.io import load_demos
+
+    src = os.path.join(os.path.dirname(__file__), "..", "demos", "demo_05.npz")
+    h5, back = str(tmp_path / "d.hdf5"), str(tmp_path / "back.npz")
+    assert cli.main(["demos", "export", src, h5]) == 0
+    assert cli.main(["demos", "import", h5, "--out", back]) == 0
+    a, b = load_demos(src), load_demos(back)
+    assert b.num_episodes == a.num_episodes == 1
+    np.testing.assert_allclose(b.episode(0)["actions"], a.episode(0)["actions"], atol=1e-6)
+    capsys.readouterr()
+    assert cli.main(["demos", "import", src]) == 2
+    assert "already a winjax .npz" in capsys.readouterr().err
+    assert cli.main(["demos", "export", h5, str(tmp_path / "x.csv")]) == 2
+    assert "demos export reads a winjax .npz" in capsys.readouterr().err
+    assert cli.main(["demos", "export", src, str(tmp_path / "x.npz")]) == 2
+    assert not os.path.exists(tmp_path / "x.npz")
+
+
+def test_bench_train_measures_and_writes_json(tmp_path, capsys):
+    out = str(tmp_path / "t.json")
+    argv = ["bench", "train", "--num-envs", "2", "--unroll", "2", "--minibatches", "1", "--epochs", "1"]
+    argv += ["--hidden", "8", "--updates-per-call", "1", "--reps", "1", "--no-brax", "--max-steps", "20"]
+    assert cli.main(argv + ["--out", out]) == 0
+    with open(out) as f:
+        saved = json.load(f)
+    row = saved["rows"][0]
+    assert row["num_envs"] == 2 and row["winjax_ppo"]["env_steps_per_s"] > 0 and row["ppo_over_rollout"] > 0
+    assert saved["device"]["platform"] == "cpu" and saved["config"]["ppo"]["unroll_length"] == 2
+    assert "winjax PPO" in capsys.readouterr().out

@@ -47,6 +47,16 @@ def cmd_bench_env(args) -> int:
     return 0
 
 
+def cmd_bench_train(args) -> int:
+    sys.path.insert(
+        0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+    )
+    import train_throughput
+
+    train_throughput.run(args)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="winjax",
@@ -60,11 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="render the construction site to a PNG",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    r.add_argument("--out", default="out/scene.png")
-    r.add_argument("--cameras", nargs="+", default=["overview", "closeup"])
-    r.add_argument("--height", type=int, default=480)
-    r.add_argument("--width", type=int, default=640)
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", default="out/scene.png", help="PNG to write (cameras side by side)")
+    r.add_argument("--cameras", nargs="+", default=["overview", "closeup"], help="named cameras of the scene")
+    r.add_argument("--height", type=int, default=480, help="pixels per camera")
+    r.add_argument("--width", type=int, default=640, help="pixels per camera")
+    r.add_argument("--seed", type=int, default=0, help="the start state drawn (env.reset key)")
     r.set_defaults(fn=cmd_render)
 
     b = sub.add_parser("bench", help="benchmarks", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -74,12 +84,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="environment steps/s against batch size",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    be.add_argument("--backend", choices=("c", "mjx"), default="c")
-    be.add_argument("--impl", choices=("jax", "warp"), default="jax")
-    be.add_argument("--batch", type=int, nargs="+", default=[16, 64])
-    be.add_argument("--steps", type=int, default=100)
-    be.add_argument("--out", default=None)
+    be.add_argument("--backend", choices=("c", "mjx"), default="c", help="physics backend")
+    be.add_argument("--impl", choices=("jax", "warp"), default="jax", help="MJX implementation")
+    be.add_argument("--batch", type=int, nargs="+", default=[16, 64], help="batch sizes, a row each")
+    be.add_argument("--steps", type=int, default=100, help="control steps per timed call")
+    be.add_argument("--out", default=None, help="JSON results path")
     be.set_defaults(fn=cmd_bench_env)
+
+    from winjax.bench.throughput_args import add_train_throughput_arguments
+
+    bt = bsub.add_parser(
+        "train",
+        help="PPO env steps/s, learning included, against the rollout alone and brax's PPO",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_train_throughput_arguments(bt).set_defaults(fn=cmd_bench_train)
 
     from winjax.bench.cli import add_parser as add_convergence_subcommand
 

@@ -108,6 +108,30 @@ def cmd_convert(args) -> int:
     return 0
 
 
+def _is_npz(path: str) -> bool:
+    return path.endswith(".npz")
+
+
+def cmd_import(args) -> int:
+    """A foreign file (robomimic, Minari, CSV) into winjax's checked .npz: ``convert`` with that direction."""
+    if _is_npz(args.src):
+        raise ValueError(f"{args.src}: already a winjax .npz; `winjax demos check` validates it")
+    if not _is_npz(args.out):
+        raise ValueError(f"--out {args.out}: demos import writes a winjax .npz (a path ending in .npz)")
+    return cmd_convert(argparse.Namespace(src=args.src, dst=args.out, to="npz", episode=0))
+
+
+def cmd_export(args) -> int:
+    """A winjax .npz out to robomimic .hdf5, a Minari folder or CSV: ``convert`` with that direction."""
+    if not _is_npz(args.src):
+        raise ValueError(f"{args.src}: demos export reads a winjax .npz; `winjax demos import` reads others")
+    if args.to == "npz" or (args.to == "auto" and _is_npz(args.dst)):
+        raise ValueError(
+            f"{args.dst}: demos export writes robomimic .hdf5, a Minari folder (trailing /) or .csv"
+        )
+    return cmd_convert(args)
+
+
 def cmd_info(args) -> int:
     from winjax.demos.io import load_demos
 
@@ -126,7 +150,9 @@ def cmd_info(args) -> int:
 def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
     """Adds ``demos`` with its subcommands to a ``winjax`` subparsers object; returns its parser."""
     fmt = argparse.ArgumentDefaultsHelpFormatter
-    p = subparsers.add_parser("demos", help="record, check and convert demonstrations", formatter_class=fmt)
+    p = subparsers.add_parser(
+        "demos", help="record, check, import, export and convert demonstrations", formatter_class=fmt
+    )
     sub = p.add_subparsers(dest="demos_command", required=True)
 
     r = sub.add_parser(
@@ -158,9 +184,37 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
     )
     v.add_argument("src", help=".npz, .hdf5/.h5 (robomimic), .csv (21-number states) or a Minari folder")
     v.add_argument("dst", help="destination (a trailing / means a Minari folder)")
-    v.add_argument("--to", choices=("auto", "npz", "robomimic", "minari", "csv"), default="auto")
+    v.add_argument(
+        "--to",
+        choices=("auto", "npz", "robomimic", "minari", "csv"),
+        default="auto",
+        help="destination format (auto: from dst's suffix)",
+    )
     v.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
     v.set_defaults(fn=cmd_convert)
+
+    im = sub.add_parser(
+        "import",
+        help="robomimic .hdf5, a Minari folder or CSV into a checked winjax .npz",
+        formatter_class=fmt,
+    )
+    im.add_argument("src", help=".hdf5/.h5 (robomimic), .csv (21-number states) or a Minari folder")
+    im.add_argument("--out", default="demos/imported.npz", help="the .npz to write")
+    im.set_defaults(fn=cmd_import)
+
+    ex = sub.add_parser(
+        "export", help="a winjax .npz to robomimic .hdf5, a Minari folder or CSV", formatter_class=fmt
+    )
+    ex.add_argument("src", help="a winjax .npz")
+    ex.add_argument("dst", help="destination: .hdf5/.h5, .csv, or a folder with a trailing / (Minari)")
+    ex.add_argument(
+        "--to",
+        choices=("auto", "robomimic", "minari", "csv"),
+        default="auto",
+        help="format (auto: from dst's suffix)",
+    )
+    ex.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
+    ex.set_defaults(fn=cmd_export)
 
     i = sub.add_parser("info", help="describe a demonstration file", formatter_class=fmt)
     i.add_argument("file")
