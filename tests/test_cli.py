@@ -195,3 +195,18 @@ def test_bench_train_measures_and_writes_json(tmp_path, capsys):
     assert row["num_envs"] == 2 and row["winjax_ppo"]["env_steps_per_s"] > 0 and row["ppo_over_rollout"] > 0
     assert saved["device"]["platform"] == "cpu" and saved["config"]["ppo"]["unroll_length"] == 2
     assert "winjax PPO" in capsys.readouterr().out
+
+
+def test_config_reference_is_current():
+    """docs/config.md is what docs/make_config_reference.py writes from the code now."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "docs", "make_config_reference.py")
+    spec = importlib.util.spec_from_file_location("make_config_reference", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--check"]) == 0, "docs/config.md is stale: run python docs/make_config_reference.py"
+    text = mod.reference()
+    for name in ("max_steps", "window_mass", "demo_slot", "demo_updates", "eval_every"):
+        row = next(line for line in text.splitlines() if line.startswith(f"| `{name}` |"))
+        assert row.split("|")[3].strip(), f"{name} has no meaning in the reference"

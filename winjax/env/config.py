@@ -19,7 +19,7 @@ class EnvConfig:
     off by default and in the ``paper`` preset.
     """
 
-    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)  # the site (see SceneConfig)
     backend: str = "auto"  # "mjx", "c" (C MuJoCo via mujoco.rollout) or "auto" (GPU: mjx, else c)
     mjx_impl: str = "jax"  # "jax" or "warp" (GPU)
     nthread: int = 0  # C backend threads; 0: all CPUs
@@ -41,10 +41,10 @@ class EnvConfig:
     install_rot_tol: float = math.radians(15.0)  # window to target, up to the panel's symmetry [rad]
     collision_margin: float = 0.0  # arm-window distance that counts as touching [m]
 
-    pickup_reward: float = 1.0
-    install_reward: float = 2.0
-    collision_reward: float = -1.0
-    step_penalty: float = -1.0 / 3000.0
+    pickup_reward: float = 1.0  # once, when the tool first comes within pickup_threshold
+    install_reward: float = 2.0  # when the held window is within both install tolerances (ends it)
+    collision_reward: float = -1.0  # when the arm touches the window (ends the episode)
+    step_penalty: float = -1.0 / 3000.0  # every other step
     # Optional potential-based shaping (off by default and in the paper preset): each step adds
     # phi(s') - phi(s) with phi = -w_ee * |tool - grasp point| (before pickup) - w_target *
     # |window - target| (- w_rot * angle, once held), so it rewards progress without changing which
