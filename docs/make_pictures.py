@@ -4,6 +4,8 @@
     python docs/make_pictures.py policy                # trains M1 (quick preset, 128 envs) to the
                                                        # success threshold, then docs/policy.gif
     python docs/make_pictures.py policy --checkpoint out/docs-policy   # only the GIF, from a run
+    python docs/make_pictures.py curves                # the README's M1 and M2 quick-preset curves:
+                                                       # docs/quick_m1_curve.png, docs/quick_m2_curve.png
 
 The policy run is ``winjax train --preset quick --set ppo.num_envs=128 ppo.num_updates=300
 run.budget_minutes=none run.patience=2 run.eval_episodes=32 --out out/docs-policy`` (about 6 minutes of
@@ -72,11 +74,27 @@ def policy_gif(checkpoint: str, out: str, seed: int, every: int, size: int) -> d
     return {"steps": t + 1, **events, "frames": len(frames)}
 
 
+def curves() -> int:
+    """The README's main command (M2 with the bundled demos) and its M1 twin; copies their eval curves."""
+    import shutil
+
+    from winjax.cli import main as winjax_main
+
+    for name, extra in (("m1", []), ("m2", ["--demos", "demos/"])):
+        out = os.path.join("out", f"docs-quick-{name}")
+        code = winjax_main(["train", "--preset", "quick", "--no-progress", *extra, "--out", out])
+        if code:
+            return code
+        shutil.copyfile(os.path.join(out, "eval_curve.png"), os.path.join(HERE, f"quick_{name}_curve.png"))
+        print(f"wrote docs/quick_{name}_curve.png")
+    return 0
+
+
 def main(argv=None) -> int:
     from winjax.runtime import prepare_jax_runtime
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("scene", "policy"))
+    p.add_argument("what", choices=("scene", "policy", "curves"))
     p.add_argument("--checkpoint", default=None, help="render this run instead of training one")
     p.add_argument("--train-out", default=os.path.join("out", "docs-policy"))
     p.add_argument("--seed", type=int, default=7, help="the episode's start state")
@@ -87,6 +105,8 @@ def main(argv=None) -> int:
     if args.what == "scene":
         scene(os.path.join(HERE, "scene.png"))
         return 0
+    if args.what == "curves":
+        return curves()
     checkpoint = args.checkpoint
     if checkpoint is None:
         from winjax.cli import main as winjax_main

@@ -232,8 +232,16 @@ def _print_summary(result) -> None:
 
         print(f"  first eval (update {first[0]['update']}): {fmt(first)}")
         print(f"  last eval  (update {last[0]['update']}): {fmt(last)}")
-        best = max(evals, key=lambda e: (e["pickup_rate"] or 0.0, e["success_rate"] or 0.0))
-        print(f"  best pickup rate {best['pickup_rate']} at update {best['update']} (seed {best['seed']})")
+        rated = [e for e in evals if np.isfinite(e["pickup_rate"] or np.nan)]
+        if rated:
+            top = max(e["pickup_rate"] for e in rated)
+            reached = min((e for e in rated if e["pickup_rate"] == top), key=lambda e: e["update"])
+            print(f"  pickup rate {top:.2f} first at update {reached['update']} (seed {reached['seed']})")
+            best = max(rated, key=lambda e: (e["success_rate"] or 0.0, e["pickup_rate"]))
+            print(
+                f"  best success rate {best['success_rate'] or 0.0:.2f} at update {best['update']} "
+                f"(seed {best['seed']})"
+            )
     if result.out_dir:
         print(f"  records, checkpoints and {PLOT_PNG} in {result.out_dir}")
 
