@@ -59,12 +59,10 @@ def timed(fn, args, steps: int, reps: int) -> dict:
     return {"compile_s": compile_s, "run_s": run_s, "ms_per_step": 1e3 * run_s / steps}
 
 
-def call_by_call(compiled, args, steps: int, calls: int, between=None) -> dict:
-    """Seconds of each of ``calls`` eval calls (the first included); ``between()`` runs before each."""
+def call_by_call(compiled, args, steps: int, calls: int) -> dict:
+    """Seconds of each of ``calls`` back-to-back eval calls (the first included)."""
     times = []
     for _ in range(calls):
-        if between is not None:
-            between()
         t = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t)
