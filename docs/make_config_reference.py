@@ -82,7 +82,7 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-def _table(title: str, cls, defaults: dict[str, str], meanings: dict[str, str], intro: str) -> list[str]:
+def _table(title: str, defaults: dict[str, str], meanings: dict[str, str], intro: str) -> list[str]:
     lines = [f"## {title}", "", intro, "", "| setting | default | meaning |", "|---|---|---|"]
     for name, default in defaults.items():
         lines.append(f"| `{name}` | `{_cell(default)}` | {_cell(meanings.get(name, ''))} |")
@@ -115,41 +115,41 @@ def reference() -> str:
         "agents of one vmapped program (`winjax.stack_hparams`).",
         "",
     ]
-    out += _table(
-        "`EnvConfig` (`env.`): the task",
-        EnvConfig,
-        fields(EnvConfig),
-        _comments(EnvConfig),
-        inspect.cleandoc(EnvConfig.__doc__).split("\n\n")[0],
-    )
-    out += _table(
-        "`SceneConfig` (`env.scene.`): the construction site",
-        SceneConfig,
-        fields(SceneConfig),
-        _comments(SceneConfig),
-        inspect.cleandoc(SceneConfig.__doc__).split("\n\n")[0],
-    )
-    out += _table(
-        "`PPOConfig` (`ppo.`): the learner's static structure",
-        PPOConfig,
-        fields(PPOConfig),
-        _attributes(PPOConfig.__doc__),
-        inspect.cleandoc(PPOConfig.__doc__).split("\n\n")[0],
-    )
-    out += _table(
-        "`HParams` (`hp.`): hyperparameters that may be swept in one program",
-        HParams,
-        hp_defaults,
-        _attributes(HParams.__doc__),
-        "Defaults are `HParams.create`'s.",
-    )
-    out += _table(
-        "`RunConfig` (`run.`): the driver (`winjax train`)",
-        RunConfig,
-        fields(RunConfig),
-        _attributes(RunConfig.__doc__),
-        inspect.cleandoc(RunConfig.__doc__).split("\n\n")[0],
-    )
+    first_paragraph = lambda cls: inspect.cleandoc(cls.__doc__).split("\n\n")[0]  # noqa: E731
+    sections = [
+        (
+            "`EnvConfig` (`env.`): the task",
+            fields(EnvConfig),
+            _comments(EnvConfig),
+            first_paragraph(EnvConfig),
+        ),
+        (
+            "`SceneConfig` (`env.scene.`): the construction site",
+            fields(SceneConfig),
+            _comments(SceneConfig),
+            first_paragraph(SceneConfig),
+        ),
+        (
+            "`PPOConfig` (`ppo.`): the learner's static structure",
+            fields(PPOConfig),
+            _attributes(PPOConfig.__doc__),
+            first_paragraph(PPOConfig),
+        ),
+        (
+            "`HParams` (`hp.`): hyperparameters that may be swept in one program",
+            hp_defaults,
+            _attributes(HParams.__doc__),
+            "Defaults are `HParams.create`'s.",
+        ),
+        (
+            "`RunConfig` (`run.`): the driver (`winjax train`)",
+            fields(RunConfig),
+            _attributes(RunConfig.__doc__),
+            first_paragraph(RunConfig),
+        ),
+    ]
+    for title, defaults, meanings, intro in sections:
+        out += _table(title, defaults, meanings, intro)
     return "\n".join(out).rstrip() + "\n"
 
 
