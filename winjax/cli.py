@@ -25,12 +25,18 @@ def cmd_render(args) -> int:
     return 0
 
 
-def cmd_bench_env(args) -> int:
-    sys.path.insert(
-        0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-    )
-    import env_throughput
+def _benchmark(name: str):
+    """A script of the repository's ``benchmarks/`` folder, imported as a module."""
+    import importlib
 
+    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    return importlib.import_module(name)
+
+
+def cmd_bench_env(args) -> int:
+    env_throughput = _benchmark("env_throughput")
     argv = [
         "--backend",
         args.backend,
@@ -48,12 +54,7 @@ def cmd_bench_env(args) -> int:
 
 
 def cmd_bench_train(args) -> int:
-    sys.path.insert(
-        0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-    )
-    import train_throughput
-
-    train_throughput.run(args)
+    _benchmark("train_throughput").run(args)
     return 0
 
 

@@ -125,7 +125,7 @@ def cmd_export(args) -> int:
     """A winjax .npz out to robomimic .hdf5, a Minari folder or CSV: ``convert`` with that direction."""
     if not _is_npz(args.src):
         raise ValueError(f"{args.src}: demos export reads a winjax .npz; `winjax demos import` reads others")
-    if args.to == "npz" or (args.to == "auto" and _is_npz(args.dst)):
+    if args.to == "auto" and _is_npz(args.dst):  # (--to offers no npz here)
         raise ValueError(
             f"{args.dst}: demos export writes robomimic .hdf5, a Minari folder (trailing /) or .csv"
         )
@@ -145,6 +145,20 @@ def cmd_info(args) -> int:
         k = demos.episode(e)["key_states"].tolist()
         print(f"  episode {e}: {demos.lengths[e]} steps, key states (initial, pickup, installation) {k}")
     return 0
+
+
+FOREIGN_FORMATS = ("robomimic", "minari", "csv")
+
+
+def _add_destination_options(p: argparse.ArgumentParser, formats: tuple[str, ...]) -> None:
+    """``--to`` and ``--episode``, shared by ``convert`` and ``export``."""
+    p.add_argument(
+        "--to",
+        choices=("auto", *formats),
+        default="auto",
+        help="destination format (auto: from dst's suffix)",
+    )
+    p.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
 
 
 def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
@@ -184,13 +198,7 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
     )
     v.add_argument("src", help=".npz, .hdf5/.h5 (robomimic), .csv (21-number states) or a Minari folder")
     v.add_argument("dst", help="destination (a trailing / means a Minari folder)")
-    v.add_argument(
-        "--to",
-        choices=("auto", "npz", "robomimic", "minari", "csv"),
-        default="auto",
-        help="destination format (auto: from dst's suffix)",
-    )
-    v.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
+    _add_destination_options(v, ("npz", *FOREIGN_FORMATS))
     v.set_defaults(fn=cmd_convert)
 
     im = sub.add_parser(
@@ -207,13 +215,7 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
     )
     ex.add_argument("src", help="a winjax .npz")
     ex.add_argument("dst", help="destination: .hdf5/.h5, .csv, or a folder with a trailing / (Minari)")
-    ex.add_argument(
-        "--to",
-        choices=("auto", "robomimic", "minari", "csv"),
-        default="auto",
-        help="format (auto: from dst's suffix)",
-    )
-    ex.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
+    _add_destination_options(ex, FOREIGN_FORMATS)
     ex.set_defaults(fn=cmd_export)
 
     i = sub.add_parser("info", help="describe a demonstration file", formatter_class=fmt)

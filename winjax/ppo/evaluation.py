@@ -50,7 +50,7 @@ def has_task_flags(env) -> bool:
     return all(hasattr(state.task, name) for name in TASK_FLAGS)
 
 
-def _raw_step(env):
+def _raw_step_and_park(env):
     """The step without auto-reset where the env has one, so an ended episode's flags stay readable,
     and how an ended episode is parked (None: it goes on with the env's own step).
 
@@ -130,7 +130,7 @@ def _evaluate(
 ) -> EvalMetrics:
     env = ppo.env
     n_seeds = jax.tree.leaves(learners)[0].shape[0]
-    raw_step, park = _raw_step(env)
+    raw_step, park = _raw_step_and_park(env)
     step_env = jax.vmap(jax.vmap(raw_step))
     state: EnvState = jax.vmap(jax.vmap(env.reset))(jnp.stack([keys] * n_seeds))
     first = state
