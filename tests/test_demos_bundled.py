@@ -86,15 +86,15 @@ def test_rich_observations_of_demo_states_match_the_envs_own(bundled):
     assert mine.shape == (len(kept), rich.observation_size) == envs.shape
     np.testing.assert_array_equal(mine[:, :28], envs[:, :28])  # 21 numbers + joint velocities
     np.testing.assert_array_equal(mine[:, -1], envs[:, -1])  # grasp flag
-    # Tool position and relative vectors: the env's sensors lag one substep behind its qpos.
-    assert np.abs(mine[:, 28:38] - envs[:, 28:38]).max() < 0.02
+    # Tool position and relative vectors: one forward-kinematics definition for both.
+    np.testing.assert_allclose(mine[:, 28:38], envs[:, 28:38], atol=1e-6)
     demo_set, _ = to_demo_set(demos, rich.consts.max_delta, 64, env=rich)
     assert demo_set.obs.shape == (1, 64, rich.observation_size)
     # A replayed step rebuilt as an EnvState (welds included): the same state, before and after pickup.
     pick = int(ep["key_states"][1])
     for t in (pick // 2, len(rep.obs) - 1):
         obs = np.asarray(rep.state(rich, t).obs)
-        np.testing.assert_allclose(obs[:28], rep.obs[t, :28], atol=1e-6)
+        np.testing.assert_allclose(obs[:-1], rep.obs[t, :-1], atol=1e-6)
         assert obs[-1] == rep.obs[t, -1] == float(t >= pick - 1)
     with pytest.raises(IndexError, match="of a replay of"):
         rep.state(rich, len(rep.obs))

@@ -123,6 +123,29 @@ def test_autoreset_fresh_starts_and_terminal_obs():
     assert len({tuple(np.round(o[7:9], 5)) for o in starts[1]}) == 4
 
 
+def test_rich_observation_tool_position_is_right_at_fresh_and_auto_reset_starts():
+    """The tool position is forward kinematics of the qpos: MuJoCo's own site position at every start."""
+    import mujoco
+
+    env = make_env(EnvConfig(backend="c", observation="rich", max_steps=2, nthread=1))
+    m, ids = env.scene.mj_model, env.scene.ids
+    state = jax.vmap(env.reset)(jax.random.split(jax.random.key(4), 2))
+    stepper = jax.jit(jax.vmap(env.step))
+    snaps = [state]
+    for _ in range(2):
+        state = stepper(state, jnp.ones((2, 7)) * 0.7)
+        snaps.append(state)
+    assert np.asarray(snaps[-1].step).tolist() == [0, 0]  # the last snapshot is an auto-reset start
+    d = mujoco.MjData(m)
+    for snap in snaps:
+        for b in range(2):
+            d.qpos[:] = np.asarray(snap.physics.qpos[b])
+            mujoco.mj_kinematics(m, d)
+            obs = np.asarray(snap.obs[b])
+            np.testing.assert_allclose(obs[28:31], d.site_xpos[ids.ee_site], atol=2e-5)
+            np.testing.assert_allclose(obs[31:34], d.site_xpos[ids.grasp_site] - obs[28:31], atol=2e-5)
+
+
 def test_restart_where_puts_masked_envs_back_at_their_start():
     """The eval's parking: masked envs get the start's physics, step 0 and fresh flags; others keep all."""
     from winjax.env.core import restart_where

@@ -129,13 +129,9 @@ def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
     """f32[K, env.observation_size]: the env's own observation of episode ``e``'s kept states.
 
     For ``observation="paper"`` these are the stored 21 numbers. For ``"rich"`` the stored qpos,
-    qvel and grasp state are put into C MuJoCo, its kinematics and sensors are computed
-    (``mj_forward``), and the env's ``observe`` reads them, so demos and rollouts share one definition.
-    The env's own sensors lag one physics substep behind its qpos (they are computed inside the last
-    substep), so its tool position differs from this one by that substep's motion.
+    qvel and grasp state go through the env's own ``observe``, so demos and rollouts share one
+    definition (the tool position is forward kinematics of the stored joint angles).
     """
-    import mujoco
-
     states = demos.states(e)
     kept = np.asarray(kept, np.int64)
     if env.config.observation == "paper":
@@ -147,25 +143,25 @@ def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
     m, ids = env.scene.mj_model, env.scene.ids
     qvel = np.concatenate([ep["qvel"], ep["final_qvel"][None]])
     pickup = int(ep["key_states"][1])
-    d = mujoco.MjData(m)
     rows = []
     for t in kept:
-        d.qpos[:14] = states[t, :14]
-        d.qvel[:] = qvel[t]
-        d.mocap_pos[ids.target_mocap] = states[t, 14:17]
-        d.mocap_quat[ids.target_mocap] = states[t, 17:21]
-        mujoco.mj_forward(m, d)
+        qpos = np.zeros(m.nq, np.float32)
+        qpos[:14] = states[t, :14]
+        mocap_pos = m.key_mpos[0].reshape(m.nmocap, 3).astype(np.float32)
+        mocap_quat = m.key_mquat[0].reshape(m.nmocap, 4).astype(np.float32)
+        mocap_pos[ids.target_mocap] = states[t, 14:17]
+        mocap_quat[ids.target_mocap] = states[t, 17:21]
         eq = np.zeros(m.neq, bool)
         eq[list(ids.weld_eqs)] = t >= pickup  # which weld does not change the observation
         phys = CState(
             time=np.float32(0),
-            qpos=d.qpos.astype(np.float32),
-            qvel=d.qvel.astype(np.float32),
+            qpos=qpos,
+            qvel=qvel[t].astype(np.float32),
             ctrl=np.zeros(m.nu, np.float32),
             eq_active=eq,
-            mocap_pos=d.mocap_pos.astype(np.float32),
-            mocap_quat=d.mocap_quat.astype(np.float32),
-            sensordata=d.sensordata.astype(np.float32),
+            mocap_pos=mocap_pos,
+            mocap_quat=mocap_quat,
+            sensordata=np.zeros(m.nsensordata, np.float32),
         )
         rows.append(np.asarray(observe(env, phys)))
     return np.stack(rows).astype(np.float32)

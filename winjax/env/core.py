@@ -33,6 +33,9 @@ class _Constants:
     seg_b: np.ndarray  # [7, 3]
     radius: np.ndarray  # [8] link1..7 and the base sphere
     base_center: np.ndarray  # [3]
+    chain_pos: np.ndarray  # [8, 3] link1..7 and the tool: body position in its parent
+    chain_quat: np.ndarray  # [8, 4] ... and orientation (wxyz); joints turn about each link's z
+    ee_offset: np.ndarray  # [3] the tool-face site in the tool frame
 
 
 def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
@@ -45,6 +48,11 @@ def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
         seg_b.append(b)
         radius.append(r)
     radius.append(0.135)
+    m = scene.mj_model
+    joints = [m.dof_jntid[d] for d in scene.ids.arm_dof]
+    # tool_position assumes hinges about each link's z through its origin (the builder's arm).
+    assert np.allclose(m.jnt_axis[joints], [0, 0, 1]) and np.allclose(m.jnt_pos[joints], 0)
+    chain = [m.jnt_bodyid[j] for j in joints] + [scene.ids.tool_body]
     return _Constants(
         start_qpos=np.array(sc.start_qpos),
         joint_limits=np.array(IIWA_JOINT_LIMITS),
@@ -58,6 +66,9 @@ def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
         seg_b=np.array(seg_b),
         radius=np.array(radius),
         base_center=np.array([-0.02, 0.0, 0.06]),
+        chain_pos=np.array(m.body_pos[chain]),
+        chain_quat=np.array(m.body_quat[chain]),
+        ee_offset=np.array(m.site_pos[scene.ids.ee_site]),
     )
 
 
@@ -142,11 +153,28 @@ def observe(env: Env, phys) -> jax.Array:
     tgt = jnp.concatenate([phys.mocap_pos[ids.target_mocap], phys.mocap_quat[ids.target_mocap]])
     obs = jnp.concatenate([q, wq, tgt])
     if env.config.observation == "rich":
-        ee = phys.sensordata[ids.sensor_ee_pos : ids.sensor_ee_pos + 3]
+        ee = tool_position(env, q)
         qd = phys.qvel[jnp.array(ids.arm_dof)]
         grasped = jnp.any(phys.eq_active[jnp.array(ids.weld_eqs)]).astype(obs.dtype)[None]
         obs = jnp.concatenate([obs, qd, ee, _grasp_point(env, phys) - ee, tgt[:3] - wq[:3], grasped])
     return _f32(obs)
+
+
+def tool_position(env: Env, q: jax.Array) -> jax.Array:
+    """The tool-face site's world position at joint angles ``q`` [7] (forward kinematics).
+
+    The observation reads this instead of the ``ee_pos`` sensor: sensors are only computed inside a
+    physics step, so a fresh start (reset, auto-reset, a demo state) would show a stale or zero tool,
+    and a step's sensors lag its qpos by a substep. This is a function of the qpos alone.
+    """
+    c = env.consts
+    pos, quat = jnp.zeros(3, q.dtype), jnp.array([1.0, 0.0, 0.0, 0.0], q.dtype)
+    turns = jnp.concatenate([q, jnp.zeros(1, q.dtype)])  # the tool is fixed to link 7
+    for i in range(len(c.chain_pos)):
+        pos = pos + geometry.quat_rotate(quat, jnp.asarray(c.chain_pos[i], q.dtype))
+        quat = geometry.quat_mul(quat, jnp.asarray(c.chain_quat[i], q.dtype))
+        quat = geometry.quat_mul(quat, geometry.yaw_quat(turns[i]))
+    return pos + geometry.quat_rotate(quat, jnp.asarray(c.ee_offset, q.dtype))
 
 
 def _grasp_point(env: Env, phys) -> jax.Array:
