@@ -6,6 +6,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from flax import struct
 
@@ -34,8 +35,14 @@ class _Constants:
     radius: np.ndarray  # [8] link1..7 and the base sphere
     base_center: np.ndarray  # [3]
     chain_pos: np.ndarray  # [8, 3] link1..7 and the tool: body position in its parent
-    chain_quat: np.ndarray  # [8, 4] ... and orientation (wxyz); joints turn about each link's z
+    chain_rot: np.ndarray  # [8, 3, 3] ... and orientation; joints turn about each link's z
     ee_offset: np.ndarray  # [3] the tool-face site in the tool frame
+
+
+def _quat_to_mat(q) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, np.float64))
+    return out.reshape(3, 3)
 
 
 def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
@@ -67,7 +74,7 @@ def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
         radius=np.array(radius),
         base_center=np.array([-0.02, 0.0, 0.06]),
         chain_pos=np.array(m.body_pos[chain]),
-        chain_quat=np.array(m.body_quat[chain]),
+        chain_rot=np.array([_quat_to_mat(m.body_quat[b]) for b in chain]),
         ee_offset=np.array(m.site_pos[scene.ids.ee_site]),
     )
 
@@ -167,14 +174,19 @@ def tool_position(env: Env, q: jax.Array) -> jax.Array:
     physics step, so a fresh start (reset, auto-reset, a demo state) would show a stale or zero tool,
     and a step's sensors lag its qpos by a substep. This is a function of the qpos alone.
     """
+    # Rotation matrices, not quaternions: a chain of quaternion products is pathologically slow on
+    # XLA:CPU without --xla_cpu_use_fusion_emitters=false (6 ms against 0.2 ms for 64 envs).
     c = env.consts
-    pos, quat = jnp.zeros(3, q.dtype), jnp.array([1.0, 0.0, 0.0, 0.0], q.dtype)
-    turns = jnp.concatenate([q, jnp.zeros(1, q.dtype)])  # the tool is fixed to link 7
+    pos, rot = jnp.zeros(3, q.dtype), jnp.eye(3, dtype=q.dtype)
     for i in range(len(c.chain_pos)):
-        pos = pos + geometry.quat_rotate(quat, jnp.asarray(c.chain_pos[i], q.dtype))
-        quat = geometry.quat_mul(quat, jnp.asarray(c.chain_quat[i], q.dtype))
-        quat = geometry.quat_mul(quat, geometry.yaw_quat(turns[i]))
-    return pos + geometry.quat_rotate(quat, jnp.asarray(c.ee_offset, q.dtype))
+        pos = pos + rot @ jnp.asarray(c.chain_pos[i], q.dtype)
+        rot = rot @ jnp.asarray(c.chain_rot[i], q.dtype)
+        if i < len(q):  # the tool (last) is fixed to link 7
+            cos, sin = jnp.cos(q[i]), jnp.sin(q[i])
+            rot = jnp.stack(
+                [cos * rot[:, 0] + sin * rot[:, 1], cos * rot[:, 1] - sin * rot[:, 0], rot[:, 2]], 1
+            )
+    return pos + rot @ jnp.asarray(c.ee_offset, q.dtype)
 
 
 def _grasp_point(env: Env, phys) -> jax.Array:
