@@ -113,8 +113,9 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
         saved = json.load(f)
     paths = []
-    for name in ("paper", "recompute+dapg"):
+    for seed, name in enumerate(("paper", "recompute+dapg")):
         part = dict(saved, agents=[a for a in saved["agents"] if a["demo"] is None or a["strategy"] == name])
+        part["base_seed"] = seed  # as `--seed` gives each call its own runs
         if name != "paper":  # as a run cut after its first group leaves it: times, no curves
             part = {k: v for k, v in part.items() if k not in ("curves", "winjax")}
         paths.append(str(tmp_path / f"{name}.json"))
@@ -135,6 +136,10 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
         json.dump(bad, f)
     with pytest.raises(ValueError, match="bad.json: criteria differs"):
         convergence.merge_results([paths[0], str(tmp_path / "bad.json")], None, log=lines.append)
+    with open(tmp_path / "same_seed.json", "w") as f:
+        json.dump(dict(json.load(open(paths[1])), base_seed=0), f)
+    with pytest.raises(ValueError, match="same_seed.json: setting M1 with base seed 0 is also in"):
+        convergence.merge_results([paths[0], str(tmp_path / "same_seed.json")], None, log=lines.append)
     with pytest.raises(ValueError, match="nope.json: not a readable"):
         convergence.merge_results([paths[0], str(tmp_path / "nope.json")], None, log=lines.append)
     with pytest.raises(ValueError, match="at least two"):

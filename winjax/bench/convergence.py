@@ -883,6 +883,7 @@ def run(
         "date": date,
         "device": device_name(),
         "versions": versions(),
+        "base_seed": seed,
         "config": {
             "env": dataclasses.asdict(p.env),
             "ppo": dataclasses.asdict(p.ppo),
@@ -1117,6 +1118,18 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
             f"winjax: warning: the files come from different devices ({', '.join(sorted(devices))}): "
             "compare wall-clock seconds within a file only"
         )
+    # The same setting and base seed in two files is one set of runs twice (the same PRNG keys), not
+    # more seeds: each part of a split run needs its own --seed.
+    owner: dict[tuple, str] = {}
+    for path, r in loaded:
+        seed = r.get("base_seed", 0)  # files written before base_seed was recorded used the default
+        for setting in sorted({row["setting"] for row in r["agents"]}):
+            if (setting, seed) in owner:
+                raise ValueError(
+                    f"{path}: setting {setting} with base seed {seed} is also in {owner[setting, seed]}: the "
+                    "same runs, not more seeds (give each part of a split run its own --seed)"
+                )
+            owner[setting, seed] = path
     times, seen = [], {}
     for i, (_, r) in enumerate(loaded):
         for row in r["agents"]:
@@ -1158,6 +1171,7 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
         "sources": [
             {
                 "file": os.path.basename(path),
+                "base_seed": r.get("base_seed", 0),
                 "date": r["date"],
                 "device": r["device"],
                 "versions": r["versions"],
