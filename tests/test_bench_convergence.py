@@ -175,3 +175,21 @@ def test_cli_rejects_bad_values_in_one_line(capsys):
     assert capsys.readouterr().err.strip() == "winjax: error: --seeds must be >= 1, got 0"
     with pytest.raises(SystemExit):
         main(["bench", "convergence", "--preset", "nope"])
+    assert main(["bench", "convergence", "--no-solo", "--solo-only"]) == 2
+    assert "--no-solo and --solo-only contradict" in capsys.readouterr().err
+
+
+def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monkeypatch):
+    timing = {"setting": "M1", "compile_s": 1.0, "warp_build_s": 0.0, "env_steps_per_s": 5.0}
+    timing["time_to_success"] = {"reached": False}
+    monkeypatch.setattr(convergence, "run_solo", lambda p, seed, progress, log: dict(timing, seed=seed))
+    lines = []
+    convergence.run_solo_only(convergence.preset("cpu-quick"), str(tmp_path), seed=7, log=lines.append)
+    with open(tmp_path / "convergence_cpu-quick_solo.json") as f:
+        saved = json.load(f)
+    assert saved["solo"]["seed"] == 7 and saved["base_seed"] == 7
+    for key in ("device", "versions", "date", "criteria", "env"):
+        assert saved[key]
+    assert lines == [
+        "solo agent (M1): compile 1.0s, kernel build 0.0s, 5 env steps/s; success after {'reached': False}"
+    ]

@@ -42,6 +42,12 @@ def add_parser(sub) -> None:
     c.add_argument("--pybullet-budget-s", type=float, default=None, help="PyBullet + SB3 training seconds")
     c.add_argument("--no-peers", action="store_true", help="skip brax and PyBullet")
     c.add_argument("--no-solo", action="store_true", help="skip the single-agent timing")
+    c.add_argument(
+        "--solo-only",
+        action="store_true",
+        help="only the single-agent timing (one M1 agent, compile and kernel build apart), written to "
+        "convergence_<preset>_solo.json",
+    )
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.add_argument(
         "--merge",
@@ -89,6 +95,8 @@ def resolve(args):
             check_strategies(dataclasses.replace(p.ppo, demo_strategy=name).demo_strategies)
         changes["strategies"] = names
     if args.no_solo:
+        if args.solo_only:
+            raise ValueError("--no-solo and --solo-only contradict each other")
         changes["solo"] = False
     return dataclasses.replace(p, **changes)
 
@@ -105,7 +113,7 @@ def enable_compilation_cache() -> None:
 
 
 def cmd_convergence(args) -> int:
-    from winjax.bench.convergence import merge_results, run
+    from winjax.bench.convergence import merge_results, run, run_solo_only
 
     def log(line: str) -> None:
         # Progress lines to stderr; the report to stdout.
@@ -120,7 +128,9 @@ def cmd_convergence(args) -> int:
         return 0
     p = resolve(args)
     enable_compilation_cache()
-
+    if args.solo_only:
+        run_solo_only(p, args.out, seed=args.seed, progress=not args.no_progress, log=log)
+        return 0
     run(p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log)
     return 0
 

@@ -816,11 +816,7 @@ def report(p: ConvergencePreset, results: dict) -> str:
         + (f"; MJX Warp kernel build {w['warp_build_s']:.1f}s before it" if w.get("warp_build_s") else "")
     )
     if "solo" in results:
-        s = results["solo"]
-        lines.append(
-            f"solo agent ({s['setting']}): compile {s['compile_s']:.1f}s; success after "
-            f"{s['time_to_success']}"
-        )
+        lines.append(_solo_line(results["solo"]))
     for peer in ("brax", "pybullet"):
         if peer in results:
             r = results[peer]
@@ -983,6 +979,36 @@ def run(
             os.remove(partial_path)
         results["plots"] = plots.plot_all(results, out_dir, p.name)
     log(report(p, results))
+    return results
+
+
+def _solo_line(s: dict) -> str:
+    return (
+        f"solo agent ({s['setting']}): compile {s['compile_s']:.1f}s, kernel build "
+        f"{s.get('warp_build_s') or 0:.1f}s, {s['env_steps_per_s']:,.0f} env steps/s; success after "
+        f"{s['time_to_success']}"
+    )
+
+
+def run_solo_only(
+    p: ConvergencePreset, out_dir: str | None, seed: int = 0, progress: bool = True, log=print
+) -> dict:
+    """Only the preset's single-agent timing, as ``convergence_<preset>_solo.json`` with provenance."""
+    results = {
+        "preset": p.name,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "device": device_name(),
+        "versions": versions(),
+        "base_seed": seed,
+        "criteria": dict(dataclasses.asdict(p.criteria), thresholds=p.criteria.thresholds()),
+        "env": dataclasses.asdict(p.env),
+        "solo": run_solo(p, seed, progress, log),
+    }
+    results = _finite(results)
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+        write_json(os.path.join(out_dir, f"convergence_{p.name}_solo.json"), results)
+    log(_solo_line(results["solo"]))
     return results
 
 
