@@ -135,6 +135,53 @@ def bench_bare_rollout(env, batch: int, steps: int, reps: int, per_control_step:
     return {"run_s": best, "physics_steps_per_s": batch * steps * sub / best, "nthread": nthread}
 
 
+def bench_bare_replay(env, batch: int, steps: int, reps: int) -> dict:
+    """Bare threaded ``mujoco.rollout`` on winjax's own workload: the exact states and controls that
+    one winjax run (random actions, auto-resets) sent to the C backend, replayed one control step a
+    call. The keyframe baselines step an idle arm, which is cheaper physics than a moving one in
+    contact; this one leaves only the cost of reaching the physics from JAX and the task's own work.
+    """
+    from winjax.physics import cmujoco
+
+    host = env.physics.host
+    recorded, inner = [], host._rollout
+    host._rollout = lambda *a: recorded.append([np.array(x) for x in a]) or inner(*a)
+    try:
+        bench_winjax(env, batch, steps, reps=1)
+    finally:
+        host._rollout = inner
+    recorded = recorded[-steps:]  # the timed call's steps (the compile's trace makes no callbacks)
+    m, sub = env.scene.mj_model, env.physics.substeps
+    calls = []
+    for time_, qpos, qvel, ctrl, eq, mpos, mquat in recorded:
+        n = qpos.shape[0]
+        state = np.concatenate([time_.reshape(n, 1), qpos, qvel], axis=1).astype(np.float64)
+        control = np.concatenate(
+            [ctrl, eq.astype(np.float64), mpos.reshape(n, -1), mquat.reshape(n, -1)], axis=1
+        ).astype(np.float64)
+        calls.append((state, np.repeat(control[:, None], sub, axis=1)))
+    datas = host.datas
+    out_state = np.zeros((batch, sub, 1 + m.nq + m.nv))
+    out_sensor = np.zeros((batch, sub, m.nsensordata))
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        for state, control in calls:
+            host.pool.rollout(
+                [m] * batch,
+                datas,
+                state,
+                control,
+                control_spec=cmujoco._CONTROL_SPEC,
+                nstep=sub,
+                state=out_state,
+                sensordata=out_sensor,
+                skip_checks=True,
+            )
+        best = min(best, time.perf_counter() - t)
+    return {"run_s": best, "physics_steps_per_s": batch * len(calls) * sub / best, "calls": len(calls)}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--backend", choices=("c", "mjx"), default="c")
@@ -168,6 +215,11 @@ def main(argv=None):
                 row["vs_bare_one_call"] = (
                     row["winjax"]["physics_steps_per_s"] / row["bare_rollout_one_call"]["physics_steps_per_s"]
                 )
+                if env.physics.host.pool is not None:
+                    row["bare_replay"] = bench_bare_replay(env, batch, args.steps, args.reps)
+                    row["vs_bare_replay"] = (
+                        row["winjax"]["physics_steps_per_s"] / row["bare_replay"]["physics_steps_per_s"]
+                    )
         rows.append(row)
         w = row["winjax"]
         extra = ""
@@ -179,6 +231,11 @@ def main(argv=None):
                 f"(per-step calls {row['bare_rollout_per_step']['physics_steps_per_s']:10,.0f})  "
                 f"winjax/bare {row['vs_bare_one_call']:.2f}"
             )
+            if "vs_bare_replay" in row:
+                extra += (
+                    f"  same-workload replay {row['bare_replay']['physics_steps_per_s']:10,.0f} phys/s  "
+                    f"winjax/replay {row['vs_bare_replay']:.2f}"
+                )
         print(
             f"batch {batch:6d}  compile {w['compile_s']:6.1f}s  control {w['control_steps_per_s']:12,.0f}/s  "
             f"physics {w['physics_steps_per_s']:12,.0f}/s{extra}",
