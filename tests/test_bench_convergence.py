@@ -193,3 +193,20 @@ def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monk
     assert lines == [
         "solo agent (M1): compile 1.0s, kernel build 0.0s, 5 env steps/s; success after {'reached': False}"
     ]
+
+
+def test_report_of_a_saved_file_whole_or_partial(quick, tmp_path):
+    _, _, out, lines = quick
+    whole = os.path.join(out, "convergence_cpu-quick.json")
+    assert convergence.report_file(whole) == lines[-1]
+    with open(whole) as f:
+        saved = json.load(f)
+    cut = {k: v for k, v in saved.items() if k not in ("winjax", "curves")}
+    with open(tmp_path / "cut.json", "w") as f:
+        json.dump(dict(cut, settings_done=["M1"]), f)
+    text = convergence.report_file(str(tmp_path / "cut.json"))
+    assert "partial results: settings done 1" in text and "M2 d0 N2 recompute+dapg" in text
+    with open(tmp_path / "empty.json", "w") as f:
+        json.dump({"preset": "cpu-quick"}, f)
+    with pytest.raises(ValueError, match="empty.json: no 'device' field"):
+        convergence.report_file(str(tmp_path / "empty.json"))

@@ -57,6 +57,12 @@ def add_parser(sub) -> None:
         help="runs nothing: pools the result files of several runs of one preset (e.g. its strategies "
         "split over calls) into one analysis, report and plots under --out",
     )
+    c.add_argument(
+        "--report",
+        metavar="JSON",
+        default=None,
+        help="runs nothing: prints the report of a results file (a partial one of a cut run too)",
+    )
     c.set_defaults(fn=cmd_convergence)
 
 
@@ -113,7 +119,7 @@ def enable_compilation_cache() -> None:
 
 
 def cmd_convergence(args) -> int:
-    from winjax.bench.convergence import merge_results, run, run_solo_only
+    from winjax.bench.convergence import merge_results, report_file, run, run_solo_only
 
     def log(line: str) -> None:
         # Progress lines to stderr; the report to stdout.
@@ -125,6 +131,9 @@ def cmd_convergence(args) -> int:
 
     if args.merge:
         merge_results(args.merge, args.out, log)
+        return 0
+    if args.report:
+        log(report_file(args.report))
         return 0
     p = resolve(args)
     enable_compilation_cache()

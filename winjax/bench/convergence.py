@@ -809,6 +809,9 @@ def report(p: ConvergencePreset, results: dict) -> str:
                 lines.append(row)
         if crit in a.get("seed0", {}):
             lines.append(f"the paper's one-seed protocol (seed 0): {a['seed0'][crit]['counts']}")
+    if "winjax" not in results:  # a partial file: the run was cut before its last group ended
+        lines.append(f"\npartial results: settings done {len(results.get('settings_done', []))}")
+        return "\n".join(lines)
     w = results["winjax"]
     lines.append(
         f"\nwinjax: {w['agents']} agents in {w['groups_run']} group(s) of one program, compile {w['compile_s']:.1f}s, "
@@ -1107,6 +1110,24 @@ def _demo_diagnostics(w: dict) -> dict:
 
 _SAME_ACROSS_RUNS = ("preset", "criteria")
 _SAME_CONFIG = ("env", "hp", "seeds", "demos", "n_values", "budget_updates", "max_agents")
+
+
+def report_file(path: str) -> str:
+    """The report of a results file, whole or partial (its preset's strategies as the file ran them)."""
+    try:
+        with open(path) as f:
+            results = json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable results JSON ({e})") from e
+    for key in ("preset", "device", "date", "analysis", "agents"):
+        if not results.get(key):
+            raise ValueError(f"{path}: no {key!r} field: not a convergence result with an analysis")
+    ran = []
+    for row in results["agents"]:
+        if row["demo"] is not None and row["strategy"] not in ran:
+            ran.append(row["strategy"])
+    p = dataclasses.replace(preset(results["preset"]), strategies=tuple(ran) or ("paper",))
+    return report(p, results)
 
 
 def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
