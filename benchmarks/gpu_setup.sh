@@ -14,4 +14,11 @@ if [ -d .warp/b ] && [ ! -f /tmp/site/warp/bin/warp.so ]; then
     echo "warp part A missing: run the stash command first"
   fi
 fi
+# MJX Warp's kernel cache: 146 s to build on a fresh machine, 8 s to load. A cache brought back from an
+# earlier machine (`tar -cJf $OUT/warp_cache.tar.xz -C /tmp warp-cache`, saved as .warp/cache.tar.xz and
+# carried) spares the build; the cache key includes the Warp version and the GPU architecture (sm_90).
+export WARP_CACHE_PATH=/tmp/warp-cache
+if [ -f .warp/cache.tar.xz ] && [ ! -d /tmp/warp-cache ]; then
+  tar -xJf .warp/cache.tar.xz -C /tmp && echo "warp kernel cache restored"
+fi
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
