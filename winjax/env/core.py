@@ -57,8 +57,10 @@ def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
     radius.append(0.135)
     m = scene.mj_model
     joints = [m.dof_jntid[d] for d in scene.ids.arm_dof]
-    # tool_position assumes hinges about each link's z through its origin (the builder's arm).
-    assert np.allclose(m.jnt_axis[joints], [0, 0, 1]) and np.allclose(m.jnt_pos[joints], 0)
+    if not (np.allclose(m.jnt_axis[joints], [0, 0, 1]) and np.allclose(m.jnt_pos[joints], 0)):
+        raise NotImplementedError(
+            "tool_position needs the arm's hinges about each link's z through its origin (the builder's arm)"
+        )
     chain = [m.jnt_bodyid[j] for j in joints] + [scene.ids.tool_body]
     return _Constants(
         start_qpos=np.array(sc.start_qpos),
