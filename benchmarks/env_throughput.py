@@ -153,13 +153,9 @@ def bench_bare_replay(env, batch: int, steps: int, reps: int) -> dict:
     recorded = recorded[-steps:]  # the timed call's steps (the compile's trace makes no callbacks)
     m, sub = env.scene.mj_model, env.physics.substeps
     calls = []
-    for time_, qpos, qvel, ctrl, eq, mpos, mquat in recorded:
-        n = qpos.shape[0]
-        state = np.concatenate([time_.reshape(n, 1), qpos, qvel], axis=1).astype(np.float64)
-        control = np.concatenate(
-            [ctrl, eq.astype(np.float64), mpos.reshape(n, -1), mquat.reshape(n, -1)], axis=1
-        ).astype(np.float64)
-        calls.append((state, np.repeat(control[:, None], sub, axis=1)))
+    for inputs in recorded:
+        state, control = host.pack(*inputs)
+        calls.append((state, np.repeat(control, sub, axis=1)))
     datas = host.datas
     out_state = np.zeros((batch, sub, 1 + m.nq + m.nv))
     out_sensor = np.zeros((batch, sub, m.nsensordata))

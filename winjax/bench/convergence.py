@@ -864,6 +864,23 @@ def _finite(x):
     return x
 
 
+def _provenance(p: ConvergencePreset, seed: int) -> dict:
+    """What every results file starts with: preset, date, device, versions, base seed and criteria."""
+    return {
+        "preset": p.name,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "device": device_name(),
+        "versions": versions(),
+        "base_seed": seed,
+        "criteria": dict(
+            dataclasses.asdict(p.criteria),
+            thresholds=p.criteria.thresholds(),
+            time_to_threshold="the first eval from which the criterion holds for `patience` consecutive "
+            "evals; runs that never reach it are censored at the budget",
+        ),
+    }
+
+
 def run(
     p: ConvergencePreset,
     out_dir: str | None,
@@ -875,14 +892,9 @@ def run(
     """Runs the preset (winjax, the solo agent, the peers), writes JSON and plots, returns the results."""
     from winjax.ppo.checkpoint import hparams_to_json
 
-    date = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     results: dict = {
-        "preset": p.name,
+        **_provenance(p, seed),
         "description": p.description,
-        "date": date,
-        "device": device_name(),
-        "versions": versions(),
-        "base_seed": seed,
         "config": {
             "env": dataclasses.asdict(p.env),
             "ppo": dataclasses.asdict(p.ppo),
@@ -894,12 +906,6 @@ def run(
             "budget_minutes": p.budget_minutes,
             "max_agents": p.max_agents,
         },
-        "criteria": dict(
-            dataclasses.asdict(p.criteria),
-            thresholds=p.criteria.thresholds(),
-            time_to_threshold="the first eval from which the criterion holds for `patience` consecutive "
-            "evals; runs that never reach it are censored at the budget",
-        ),
     }
     t0 = time.perf_counter()
 
@@ -998,12 +1004,7 @@ def run_solo_only(
 ) -> dict:
     """Only the preset's single-agent timing, as ``convergence_<preset>_solo.json`` with provenance."""
     results = {
-        "preset": p.name,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "device": device_name(),
-        "versions": versions(),
-        "base_seed": seed,
-        "criteria": dict(dataclasses.asdict(p.criteria), thresholds=p.criteria.thresholds()),
+        **_provenance(p, seed),
         "env": dataclasses.asdict(p.env),
         "solo": run_solo(p, seed, progress, log),
     }
@@ -1114,20 +1115,29 @@ _SAME_CONFIG = ("env", "hp", "seeds", "demos", "n_values", "budget_updates", "ma
 
 def report_file(path: str) -> str:
     """The report of a results file, whole or partial (its preset's strategies as the file ran them)."""
-    try:
-        with open(path) as f:
-            results = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not a readable results JSON ({e})") from e
+    results = _load_results(path)
     for key in ("preset", "device", "date", "analysis", "agents"):
         if not results.get(key):
             raise ValueError(f"{path}: no {key!r} field: not a convergence result with an analysis")
-    ran = []
-    for row in results["agents"]:
+    p = dataclasses.replace(preset(results["preset"]), strategies=_strategies_ran(results["agents"]))
+    return report(p, results)
+
+
+def _load_results(path: str) -> dict:
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable results JSON ({e})") from e
+
+
+def _strategies_ran(agents: list[dict]) -> tuple[str, ...]:
+    """The demo strategies of a results file's M2 runs, in the order they ran (``paper`` if none)."""
+    ran: list[str] = []
+    for row in agents:
         if row["demo"] is not None and row["strategy"] not in ran:
             ran.append(row["strategy"])
-    p = dataclasses.replace(preset(results["preset"]), strategies=tuple(ran) or ("paper",))
-    return report(p, results)
+    return tuple(ran) or ("paper",)
 
 
 def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
@@ -1139,13 +1149,7 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
     ``convergence_<preset>.json`` (with ``sources``: each file's device, date and winjax block) and
     its plots to ``out_dir``, logs the report, and returns the merged results.
     """
-    loaded = []
-    for path in paths:
-        try:
-            with open(path) as f:
-                loaded.append((path, json.load(f)))
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: not a readable results JSON ({e})") from e
+    loaded = [(path, _load_results(path)) for path in paths]
     if len(loaded) < 2:
         raise ValueError(f"merging needs at least two result files, got {len(loaded)}")
     first_path, first = loaded[0]
@@ -1181,11 +1185,7 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
     for i, (_, r) in enumerate(loaded):
         for row in r["agents"]:
             times.append(dict(row, source=i))
-    strategies = []
-    for row in times:
-        if row["demo"] is not None and row["strategy"] not in strategies:
-            strategies.append(row["strategy"])
-    p = dataclasses.replace(preset(first["preset"]), strategies=tuple(strategies) or ("paper",))
+    p = dataclasses.replace(preset(first["preset"]), strategies=_strategies_ran(times))
     mine = json.loads(json.dumps(dataclasses.asdict(p.criteria)))  # tuples as the file has lists
     if {k: first["criteria"].get(k) for k in mine} != mine:
         raise ValueError(

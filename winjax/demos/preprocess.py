@@ -143,12 +143,13 @@ def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
     m, ids = env.scene.mj_model, env.scene.ids
     qvel = np.concatenate([ep["qvel"], ep["final_qvel"][None]])
     pickup = int(ep["key_states"][1])
+    key_mpos = m.key_mpos[0].reshape(m.nmocap, 3).astype(np.float32)
+    key_mquat = m.key_mquat[0].reshape(m.nmocap, 4).astype(np.float32)
     rows = []
     for t in kept:
         qpos = np.zeros(m.nq, np.float32)
         qpos[:14] = states[t, :14]
-        mocap_pos = m.key_mpos[0].reshape(m.nmocap, 3).astype(np.float32)
-        mocap_quat = m.key_mquat[0].reshape(m.nmocap, 4).astype(np.float32)
+        mocap_pos, mocap_quat = key_mpos.copy(), key_mquat.copy()
         mocap_pos[ids.target_mocap] = states[t, 14:17]
         mocap_quat[ids.target_mocap] = states[t, 17:21]
         eq = np.zeros(m.neq, bool)

@@ -64,13 +64,13 @@ class _Host:
         with self.lock:
             return self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
 
-    def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+    def pack(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        """Rollout's inputs for a (nested) batch: f64 states [n, 1+nq+nv] and controls [n, 1, nctrl]."""
         m = self.model
         time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat = map(
             np.asarray, (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
         )
-        batch = qpos.shape[:-1]
-        n = int(np.prod(batch)) if batch else 1
+        n = int(np.prod(qpos.shape[:-1]))  # 1 for a single env (an empty product)
         state = np.concatenate(
             [np.reshape(time, (n, 1)), np.reshape(qpos, (n, m.nq)), np.reshape(qvel, (n, m.nv))], axis=1
         ).astype(np.float64)
@@ -83,6 +83,14 @@ class _Host:
             ],
             axis=1,
         ).astype(np.float64)[:, None, :]
+        return state, control
+
+    def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        m = self.model
+        qpos = np.asarray(qpos)
+        batch = qpos.shape[:-1]
+        state, control = self.pack(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+        n = state.shape[0]
         if self.pool is not None:
             # Shapes and types are right by construction: skip rollout's Python-side checks and output
             # allocation (about a tenth of a 64-env control step).
