@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, nargs="+", default=[1e-3, 3e-3])
     ap.add_argument("--gamma", type=float, nargs="+", default=[0.98])
     ap.add_argument("--log-std", type=float, nargs="+", default=[-0.5])
+    ap.add_argument("--ent-coef", type=float, nargs="+", default=[0.0])
     ap.add_argument(
         "--rotation-shaping", type=float, default=0.0, help="EnvConfig.shaping_window_rotation [per radian]"
     )
@@ -60,7 +61,7 @@ def main(argv=None) -> int:
     from winjax.ppo import driver
     from winjax.ppo.config import HParams, PPOConfig
 
-    grid = list(itertools.product(args.lr, args.gamma, args.log_std))
+    grid = list(itertools.product(args.lr, args.gamma, args.log_std, args.ent_coef))
     lanes = [g for g in grid for _ in range(args.seeds)]
     crit = Criteria(patience=2)
     env_cfg = EnvConfig.shaped(
@@ -80,7 +81,10 @@ def main(argv=None) -> int:
         policy_hidden=(64, 64),
         value_hidden=(64, 64),
     )
-    hps = [HParams.create(policy_lr=lr, value_lr=lr, gamma=g, init_log_std=s) for lr, g, s in lanes]
+    hps = [
+        HParams.create(policy_lr=lr, value_lr=lr, gamma=g, init_log_std=s, ent_coef=e)
+        for lr, g, s, e in lanes
+    ]
     hp = jax.tree.map(lambda *x: jnp.stack(x), *hps)
     t0 = time.perf_counter()
     clock = []
@@ -110,8 +114,8 @@ def main(argv=None) -> int:
     curves = eval_curves(res.evals, len(lanes))
     updates, per_lane = curves["update"].tolist(), curves["success_rate"]
     rows = []
-    for i, (lr, g, s) in enumerate(grid):
-        lane_ids = range(i * args.seeds, (i + 1) * args.seeds)
+    for i, (lr, g, s, e) in enumerate(grid):
+        lane_ids = list(range(i * args.seeds, (i + 1) * args.seeds))
         hits = [first_sustained(per_lane[j], crit.success_rate, crit.patience) for j in lane_ids]
         reached = [updates[h] for h in hits if h is not None]
         times = [updates[h] if h is not None else args.updates for h in hits]
@@ -120,11 +124,16 @@ def main(argv=None) -> int:
                 policy_lr=lr,
                 gamma=g,
                 init_log_std=s,
+                ent_coef=e,
                 reached=len(reached),
                 seeds=args.seeds,
                 updates_to_success=[updates[h] if h is not None else None for h in hits],
                 median_updates_censored=float(np.median(times)),
-                final_success_mean=float(np.nanmean(per_lane[list(lane_ids), -1])),
+                final_success_mean=float(np.nanmean(per_lane[lane_ids, -1])),
+                # What the lanes that fail do instead: pick up and drop, collide, or never pick up.
+                final_pickup_mean=float(np.nanmean(curves["pickup_rate"][lane_ids, -1])),
+                final_collision_mean=float(np.nanmean(curves["collision_rate"][lane_ids, -1])),
+                success_curves=np.round(per_lane[lane_ids], 4).tolist(),
             )
         )
     steps_per_update = ppo.env_steps_per_update
@@ -137,10 +146,11 @@ def main(argv=None) -> int:
     )
     for r in rows:
         print(
-            f"lr {r['policy_lr']:g} gamma {r['gamma']:g} log_std {r['init_log_std']:g}: "
+            f"lr {r['policy_lr']:g} gamma {r['gamma']:g} log_std {r['init_log_std']:g} ent {r['ent_coef']:g}: "
             f"{r['reached']}/{r['seeds']} reached, median {r['median_updates_censored']:g} updates "
             f"(censored at {args.updates}), each {r['updates_to_success']}, final success "
-            f"{r['final_success_mean']:.2f}"
+            f"{r['final_success_mean']:.2f}, pickup {r['final_pickup_mean']:.2f}, "
+            f"collision {r['final_collision_mean']:.2f}"
         )
     if args.out:
         write_json(
@@ -150,6 +160,7 @@ def main(argv=None) -> int:
                 device=device_name(),
                 versions=versions(),
                 config=dict(vars(args), env_steps_per_update=steps_per_update),
+                eval_updates=updates,
                 compile_s=res.compile_s,
                 wall_s=clock[-1] if clock else None,
                 settings=rows,
