@@ -26,7 +26,10 @@ class EnvConfig:
     # MJX Warp allocates contacts for all worlds of a batch at once: size it (e.g. 24 x num_envs).
     # None keeps Warp's default for one world (48), which overflows, dropping contacts, on batches.
     warp_naconmax: int | None = None
-    warp_njmax: int | None = None  # constraint rows per world (None: Warp's default)
+    # Constraint rows per world. Warp's default (64) overflowed, silently dropping rows, once learners
+    # pressed the held window into its frame (a box against four boxes: up to 32 contacts x 4 rows);
+    # C MuJoCo allocates as it goes, so only Warp needs room set aside. None: Warp's default.
+    warp_njmax: int | None = 256
     # Who captures MJX Warp's CUDA graphs (warp.JaxCallableGraphMode): None keeps MJX's choice (WARP
     # on a GPU: Warp re-captures whenever JAX hands it new buffer addresses); "WARP_STAGED" and
     # "WARP_STAGED_EX" copy through stable buffers instead; "JAX" and "NONE" as Warp documents them.
@@ -68,6 +71,10 @@ class EnvConfig:
                 f"EnvConfig.warp_graph_mode must be None or one of {', '.join(WARP_GRAPH_MODES)}, "
                 f"got {self.warp_graph_mode!r}"
             )
+        for name in ("warp_naconmax", "warp_njmax"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                raise ValueError(f"EnvConfig.{name} must be None or a positive integer, got {v!r}")
 
         def positive(name):
             v = getattr(self, name)
