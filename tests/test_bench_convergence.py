@@ -179,6 +179,24 @@ def test_cli_rejects_bad_values_in_one_line(capsys):
     assert "--no-solo and --solo-only contradict" in capsys.readouterr().err
 
 
+def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
+    from winjax.cli import build_parser, main
+
+    args = build_parser().parse_args(
+        ["bench", "convergence", "--preset", "strategies", "--backend", "c", "--demos", "3,0"]
+    )
+    p = cli.resolve(args)
+    assert p.env.backend == "c" and p.demos == (3, 0) and p.env.mjx_impl == "warp"
+    assert [s.demo for s in p.settings() if s.demo is not None][:2] == [3, 0]
+    for bad, message in (
+        (["--demos", "10"], "--demos: '10' is not a bundled demonstration index (0..9)"),
+        (["--demos", "1,1"], "--demos must name distinct indices, got '1,1'"),
+        (["--preset", "cpu", "--demos", "1"], "--demos: preset 'cpu' runs no demonstrations"),
+    ):
+        assert main(["bench", "convergence", *bad]) == 2
+        assert capsys.readouterr().err.strip() == f"winjax: error: {message}"
+
+
 def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monkeypatch):
     timing = {"setting": "M1", "compile_s": 1.0, "warp_build_s": 0.0, "env_steps_per_s": 5.0}
     timing["time_to_success"] = {"reached": False}

@@ -232,9 +232,10 @@ def test_potential_shaping_telescopes_and_is_off_by_default(c_env, c_rollout):
     assert extra[1:40].sum() > 0.1  # approaching the window is rewarded
 
 
-def test_rotation_shaping_counts_only_once_the_window_is_held(c_env):
-    """phi = -w_rot * (window-to-target angle) from pickup on; 0 before; the scripted plan ends within
-    the install tolerance, so phi ends above -install_rot_tol."""
+def test_rotation_shaping_is_continuous_through_pickup(c_env):
+    """phi = -w_rot * (window-to-target angle) from the start: constant while the window lies (about
+    -pi/2: flat against an upright opening), no jump at pickup (a drop there would punish picking up),
+    and above -install_rot_tol when the scripted plan installs."""
     env = make_env(EnvConfig(backend="c", shaping_window_rotation=1.0, **FIXED))
 
     def body(s, a):
@@ -246,13 +247,13 @@ def test_rotation_shaping_counts_only_once_the_window_is_held(c_env):
     reward, phi, grasped, done = map(np.asarray, out)
     end, pick = int(np.argmax(done)), int(np.argmax(grasped))
     assert done.any() and 0 < pick < end
-    assert np.all(phi[:pick] == 0.0) and np.all(phi[pick:end] < 0.0)
+    assert np.all(np.abs(phi[: pick + 1] - phi[0]) < 2e-3) and -1.8 < phi[0] < -1.3, phi[: pick + 1]
     assert -env.config.install_rot_tol < phi[end] < 0.0
-    # The shaping terms telescope: the episode's extra reward is phi(end) - phi(first step).
+    # The first step counts no shaping (there is no phi(s) before it); the rest telescope.
     sparse = np.where(np.isin(np.arange(len(reward)), [pick, end]), [0.0], STEP)
     sparse[pick], sparse[end] = 1.0, 2.0
     extra = reward[: end + 1] - sparse[: end + 1]
-    assert abs(extra.sum() - (phi[end] - phi[0])) < 1e-4
+    assert abs(extra[1:].sum() - (phi[end] - phi[0])) < 1e-4 and extra[pick] < 0.01
 
 
 def test_env_config_names_a_bad_field():

@@ -32,7 +32,19 @@ def add_parser(sub) -> None:
         default=None,
         help="comma-separated demo strategies to compare, e.g. paper,recompute (default: the preset's)",
     )
+    c.add_argument(
+        "--backend",
+        choices=["c", "mjx"],
+        default=None,
+        help="physics backend (default: the preset's); c runs a GPU preset on the CPU, shrunk with "
+        "--seeds, --demos and --strategies",
+    )
     c.add_argument("--impl", choices=["jax", "warp"], default=None, help="MJX implementation (GPU presets)")
+    c.add_argument(
+        "--demos",
+        default=None,
+        help="comma-separated bundled demonstration indices to run, e.g. 0,3 (default: the preset's)",
+    )
     c.add_argument(
         "--warp-graph-mode",
         default=None,
@@ -72,6 +84,22 @@ def _at_least(name: str, value, low):
     return value
 
 
+def _demo_indices(text: str, p) -> tuple[int, ...]:
+    from winjax.demos.bundled import bundled_paths
+
+    count = len(bundled_paths(verify=False))
+    out = []
+    for part in (x.strip() for x in text.split(",") if x.strip()):
+        if not part.isdigit() or int(part) >= count:
+            raise ValueError(f"--demos: {part!r} is not a bundled demonstration index (0..{count - 1})")
+        out.append(int(part))
+    if not out or len(set(out)) != len(out):
+        raise ValueError(f"--demos must name distinct indices, got {text!r}")
+    if not p.n_values:
+        raise ValueError(f"--demos: preset {p.name!r} runs no demonstrations")
+    return tuple(out)
+
+
 def resolve(args):
     """The preset with the command line's changes (each checked, naming the flag)."""
     from winjax.bench.convergence import preset
@@ -85,8 +113,12 @@ def resolve(args):
         changes["ppo"] = dataclasses.replace(p.ppo, num_updates=args.budget_updates)
     if _at_least("max-agents", args.max_agents, 1) is not None:
         changes["max_agents"] = args.max_agents
+    if args.backend is not None:
+        changes["env"] = dataclasses.replace(p.env, backend=args.backend)
     if args.impl is not None:
-        changes["env"] = dataclasses.replace(p.env, mjx_impl=args.impl)
+        changes["env"] = dataclasses.replace(changes.get("env", p.env), mjx_impl=args.impl)
+    if args.demos is not None:
+        changes["demos"] = _demo_indices(args.demos, p)
     if args.warp_graph_mode is not None:
         changes["env"] = dataclasses.replace(changes.get("env", p.env), warp_graph_mode=args.warp_graph_mode)
     if _at_least("pybullet-budget-s", args.pybullet_budget_s, 0) is not None:

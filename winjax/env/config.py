@@ -50,12 +50,14 @@ class EnvConfig:
     step_penalty: float = -1.0 / 3000.0  # every other step
     # Optional potential-based shaping (off by default and in the paper preset): each step adds
     # phi(s') - phi(s) with phi = -w_ee * |tool - grasp point| (before pickup) - w_target *
-    # |window - target| (- w_rot * angle, once held), so it rewards progress without changing which
+    # |window - target| - w_rot * angle(window, target), so it rewards progress without changing which
     # policies are optimal (Ng et al. 1999, with gamma = 1).
     shaping_ee_to_window: float = 0.0  # w_ee [reward per metre]
     shaping_window_to_target: float = 0.0  # w_target [reward per metre]
-    # Once the window is held, - w_rot * its angle to the target's orientation joins phi: the install
-    # test wants it within install_rot_tol, which the distance term alone does not point to.
+    # The install test wants the window's angle to the target within install_rot_tol, which the distance
+    # term alone does not point to. The angle counts from the start, not from pickup: counted from
+    # pickup, phi dropped by w_rot * ~pi/2 (the lying window) the moment the tool reached the window,
+    # outweighing the pickup reward, and half the learners learned not to pick up (H200, session 7).
     shaping_window_rotation: float = 0.0  # w_rot [reward per radian]
 
     # Start-state randomisation (uniform in +-range).

@@ -318,7 +318,7 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
         potential = -(
             cfg.shaping_ee_to_window * jnp.where(held, 0.0, grasp_dist)
             + cfg.shaping_window_to_target * pos_err
-            + cfg.shaping_window_rotation * jnp.where(held, rot_err, 0.0)
+            + cfg.shaping_window_rotation * rot_err
         )
         reward = reward + jnp.where(state.task.has_potential, potential - state.task.potential, 0.0)
         terminated = installed | collided
