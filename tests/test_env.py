@@ -266,6 +266,8 @@ def test_env_config_names_a_bad_field():
     assert EnvConfig(warp_graph_mode="WARP_STAGED").warp_graph_mode == "WARP_STAGED"
     with pytest.raises(ValueError, match=r"EnvConfig.warp_njmax must be None or a positive integer, got 0"):
         EnvConfig(warp_njmax=0)
-    with pytest.raises(ValueError, match=r"EnvConfig.warp_naconmax must be None or a positive integer, got 2.5"):
+    with pytest.raises(
+        ValueError, match=r"EnvConfig.warp_naconmax must be None or a positive integer, got 2.5"
+    ):
         EnvConfig(warp_naconmax=2.5)
     assert EnvConfig(warp_njmax=None).warp_njmax is None

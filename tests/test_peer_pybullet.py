@@ -43,7 +43,7 @@ def make():
 
 def _phi(info):
     """winjax's shaped potential from a step's info."""
-    return -((0.0 if info["grasped"] else info["grasp_dist"]) + info["pos_err"])
+    return -((0.0 if info["grasped"] else info["grasp_dist"]) + info["pos_err"] + info["rot_err"])
 
 
 def _move_tool_above_grasp_point(env, height):
@@ -107,6 +107,7 @@ def test_constants_match_winjax():
     )
     assert (peer.TARGET_YAW_RANGE, peer.JOINT_NOISE) == (e.target_yaw_range, e.joint_noise)
     assert peer.SHAPING_WEIGHT == e.shaping_ee_to_window == e.shaping_window_to_target
+    assert peer.ROTATION_SHAPING_WEIGHT == e.shaping_window_rotation
 
 
 def test_reset_observation_and_start_pose(make):

@@ -60,6 +60,7 @@ WINDOW_XY_RANGE, WINDOW_YAW_RANGE = 0.025, 0.05
 TARGET_XYZ_RANGE, TARGET_YAW_RANGE = 0.02, 0.05
 JOINT_NOISE = 0.02
 SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_ee = w_target = 1 [reward per metre]
+ROTATION_SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_rot = 1 [reward per radian]
 
 EE_LINK = 6  # pybullet index of lbr_iiwa_link_7 (the flange link)
 ARM_LINKS = tuple(range(-1, 7))  # base (-1) and links 1-7: the bodies a collision counts (the tool has none)
@@ -129,7 +130,7 @@ class PyBulletWindowEnv(gym.Env):
     tool); +2 and termination when the grasped window's centre is within 0.05 m of the target's and its
     orientation within 15 deg (up to the panel's symmetry); -1 and termination when an arm link touches the
     window; -1/3000 on every other step. ``shaped`` adds phi(s') - phi(s), phi = -|tool - grasp point|
-    (before pickup) - |window - target| (winjax's ``EnvConfig.shaped()``; like winjax, the first step of an
+    (before pickup) - |window - target| - angle(window, target) (winjax's ``EnvConfig.shaped()``; like winjax, the first step of an
     episode has no previous potential and gets no shaping term). Episodes are truncated at ``max_steps``.
 
     ``info``: ``installed``, ``grasped``, ``collided`` (sticky over the episode), ``picked`` (this step),
@@ -159,6 +160,7 @@ class PyBulletWindowEnv(gym.Env):
         self.shaped = bool(shaped)
         self.w_ee = SHAPING_WEIGHT if shaped else 0.0
         self.w_target = SHAPING_WEIGHT if shaped else 0.0
+        self.w_rot = ROTATION_SHAPING_WEIGHT if shaped else 0.0
         self.noise = dict(
             window_xy=window_xy_range,
             window_yaw=window_yaw_range,
@@ -326,7 +328,9 @@ class PyBulletWindowEnv(gym.Env):
         if not (picked or installed or collided):
             task_reward = STEP_PENALTY
         held = grasped or picked
-        potential = -(self.w_ee * (0.0 if held else grasp_dist) + self.w_target * pos_err)
+        potential = -(
+            self.w_ee * (0.0 if held else grasp_dist) + self.w_target * pos_err + self.w_rot * rot_err
+        )
         reward = task_reward + (potential - t["potential"] if t["has_potential"] else 0.0)
         terminated = installed or collided
         steps = t["steps"] + 1

@@ -115,8 +115,13 @@ class EnvConfig:
 
     @classmethod
     def shaped(cls, **overrides) -> EnvConfig:
-        """The default task with potential-based shaping: learnable by PPO alone on a laptop."""
-        base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=1.0)
+        """The default task with potential-based shaping: learnable by PPO alone on a laptop.
+
+        Shaping: towards the window (1 per metre), then the window towards the target (1 per metre) and
+        its orientation towards the target's (1 per radian). Without the orientation term learners held
+        the window at the opening and found the 15-degree install test by chance: on MJX Warp 13 of 32
+        seeds within 400 updates (H100); with it, 5 of 6 on the CPU (median 160 updates)."""
+        base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=1.0, shaping_window_rotation=1.0)
         base.update(overrides)
         return cls(**base)
 
