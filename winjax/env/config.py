@@ -26,7 +26,7 @@ class EnvConfig:
     # MJX Warp allocates contacts for all worlds of a batch at once: size it (e.g. 24 x num_envs).
     # None keeps Warp's default for one world (48), which overflows, dropping contacts, on batches.
     warp_naconmax: int | None = None
-    # Constraint rows per world. Warp's default (64) overflowed, silently dropping rows, once learners
+    # Constraint rows per world. Warp's default (64) overflowed (dropping rows, with a warning) once learners
     # pressed the held window into its frame (a box against four boxes: up to 32 contacts x 4 rows);
     # C MuJoCo allocates as it goes, so only Warp needs room set aside. None: Warp's default.
     warp_njmax: int | None = 256
@@ -57,7 +57,7 @@ class EnvConfig:
     # The install test wants the window's angle to the target within install_rot_tol, which the distance
     # term alone does not point to. The angle counts from the start, not from pickup: counted from
     # pickup, phi dropped by w_rot * ~pi/2 (the lying window) the moment the tool reached the window,
-    # outweighing the pickup reward, and half the learners learned not to pick up (H200, session 7).
+    # outweighing the pickup reward, and half the learners learned not to pick up (benchmarks/README.md, "What limits the learner").
     shaping_window_rotation: float = 0.0  # w_rot [reward per radian]
 
     # Start-state randomisation (uniform in +-range).
