@@ -112,7 +112,7 @@ def main(argv=None) -> int:
             ),
         )
         if name == "warp":
-            row["noisy"].update(nefc_max=int(nefc.max()), njmax=benv.config.warp_njmax)
+            row["noisy"].update(nefc_max=int(nefc.max()), njmax=int(benv.physics.data0._impl.njmax))
         if name == "c":
             ref = dict(q=q, r=r)
         else:

@@ -270,4 +270,4 @@ def test_env_config_names_a_bad_field():
         ValueError, match=r"EnvConfig.warp_naconmax must be None or a positive integer, got 2.5"
     ):
         EnvConfig(warp_naconmax=2.5)
-    assert EnvConfig(warp_njmax=None).warp_njmax is None
+    assert EnvConfig().warp_njmax is None  # winjax's WARP_NJMAX rows, not Warp's 64

@@ -10,6 +10,9 @@ from winjax.scene.config import SceneConfig
 WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")
 
 
+WARP_NJMAX = 256  # MJX Warp constraint rows per world when EnvConfig.warp_njmax is None
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """The window pickup-and-installation task (seed paper, section 4.1).
@@ -26,10 +29,10 @@ class EnvConfig:
     # MJX Warp allocates contacts for all worlds of a batch at once: size it (e.g. 24 x num_envs).
     # None keeps Warp's default for one world (48), which overflows, dropping contacts, on batches.
     warp_naconmax: int | None = None
-    # Constraint rows per world. Warp's default (64) overflowed (dropping rows, with a warning) once learners
-    # pressed the held window into its frame (a box against four boxes: up to 32 contacts x 4 rows);
-    # C MuJoCo allocates as it goes, so only Warp needs room set aside. None: Warp's default.
-    warp_njmax: int | None = 256
+    # Constraint rows per world; None: WARP_NJMAX. Warp's own default (64) overflowed (dropping rows,
+    # with a warning) once learners pressed the held window into its frame (a box against four boxes:
+    # up to 32 contacts x 4 rows); C MuJoCo allocates as it goes, so only Warp needs room set aside.
+    warp_njmax: int | None = None
     # Who captures MJX Warp's CUDA graphs (warp.JaxCallableGraphMode): None keeps MJX's choice (WARP
     # on a GPU: Warp re-captures whenever JAX hands it new buffer addresses); "WARP_STAGED" and
     # "WARP_STAGED_EX" copy through stable buffers instead; "JAX" and "NONE" as Warp documents them.

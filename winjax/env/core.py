@@ -11,7 +11,7 @@ import numpy as np
 from flax import struct
 
 from winjax.env import geometry
-from winjax.env.config import EnvConfig
+from winjax.env.config import WARP_NJMAX, EnvConfig
 from winjax.physics import make_physics
 from winjax.scene.builder import _LINKS, Scene, build_scene, target_quat, window_start_quat
 from winjax.scene.config import IIWA_JOINT_LIMITS
@@ -132,7 +132,10 @@ def make_env(config: EnvConfig | None = None) -> Env:
         config.backend,
         config.mjx_impl,
         config.nthread or None,
-        warp_sizes=dict(naconmax=config.warp_naconmax, njmax=config.warp_njmax),
+        warp_sizes=dict(
+            naconmax=config.warp_naconmax,
+            njmax=WARP_NJMAX if config.warp_njmax is None else config.warp_njmax,
+        ),
         warp_graph_mode=config.warp_graph_mode,
     )
     return Env(config=config, scene=scene, physics=physics, consts=_constants(scene, config))
