@@ -130,8 +130,9 @@ class PyBulletWindowEnv(gym.Env):
     tool); +2 and termination when the grasped window's centre is within 0.05 m of the target's and its
     orientation within 15 deg (up to the panel's symmetry); -1 and termination when an arm link touches the
     window; -1/3000 on every other step. ``shaped`` adds phi(s') - phi(s), phi = -|tool - grasp point|
-    (before pickup) - |window - target| - angle(window, target) (winjax's ``EnvConfig.shaped()``; like winjax, the first step of an
-    episode has no previous potential and gets no shaping term). Episodes are truncated at ``max_steps``.
+    (before pickup) - |window - target| - angle(window, target) (winjax's ``EnvConfig.shaped()``; like
+    winjax, the first step of an episode has no previous potential and gets no shaping term). Episodes
+    are truncated at ``max_steps``.
 
     ``info``: ``installed``, ``grasped``, ``collided`` (sticky over the episode), ``picked`` (this step),
     ``task_reward`` (the unshaped paper reward of this step), ``grasp_dist``, ``pos_err``, ``rot_err``.

@@ -60,7 +60,8 @@ class EnvConfig:
     # The install test wants the window's angle to the target within install_rot_tol, which the distance
     # term alone does not point to. The angle counts from the start, not from pickup: counted from
     # pickup, phi dropped by w_rot * ~pi/2 (the lying window) the moment the tool reached the window,
-    # outweighing the pickup reward, and half the learners learned not to pick up (benchmarks/README.md, "What limits the learner").
+    # outweighing the pickup reward, and half the learners learned not to pick up
+    # (benchmarks/README.md, "What limits the learner").
     shaping_window_rotation: float = 0.0  # w_rot [reward per radian]
 
     # Start-state randomisation (uniform in +-range).
