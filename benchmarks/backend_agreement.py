@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     rows, ref = {}, {}
     for name in names:
         t0 = time.perf_counter()
-        env = make_env(config(name, 1, **fixed))
+        env = c_env if name == "c" else make_env(config(name, 1, **fixed))
         q, r, d, g = map(np.asarray, scripted(env)(env.reset(jax.random.key(0)), plan))
         benv = make_env(config(name, args.envs, observation="rich", max_steps=200))
         bd, bg, bc, br, nefc = map(
