@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from winjax.bench.convergence import write_json
+    from winjax.bench.convergence import warp_sized_for, write_json
     from winjax.bench.provenance import device_name, versions
     from winjax.env import EnvConfig, make_env, step
     from winjax.env.scripted import joint_waypoints, waypoint_actions
@@ -57,8 +57,7 @@ def main(argv=None) -> int:
     def config(name, batch, **kw):
         if name == "c":
             return EnvConfig(backend="c", **kw)
-        sizes = dict(warp_naconmax=24 * batch) if name == "warp" else {}
-        return EnvConfig(backend="mjx", mjx_impl=name, **sizes, **kw)
+        return warp_sized_for(EnvConfig(backend="mjx", mjx_impl=name, **kw), batch)
 
     c_env = make_env(EnvConfig(backend="c", **fixed))
     plan = jnp.asarray(
