@@ -19,6 +19,6 @@ fi
 # carried) spares the build; the cache key includes the Warp version and the GPU architecture (sm_90).
 export WARP_CACHE_PATH=/tmp/warp-cache
 if [ -f .warp/cache.tar.xz ] && [ ! -d /tmp/warp-cache ]; then
-  tar -xJf .warp/cache.tar.xz -C /tmp && echo "warp kernel cache restored"
+  tar -xJf .warp/cache.tar.xz -C /tmp && touch /tmp/warp-cache.restored && echo "warp kernel cache restored"
 fi
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
