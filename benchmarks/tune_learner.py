@@ -8,8 +8,9 @@ consecutive evals, censored at the budget). It picks the learner of the GPU conv
     python benchmarks/tune_learner.py --backend mjx --impl warp --envs 128 --updates 300 --seeds 4
     python benchmarks/tune_learner.py --backend c --envs 128 --lr 1e-3 3e-3 --seeds 2   # CPU
 
-Prints one line per setting (median updates, how many seeds reached it, seconds) and writes JSON with
-device, versions, config and date.
+Prints one line per setting (median updates, how many seeds reached it, seconds), and for each seed that
+never reached it where its final policy takes the window (closest distance to the opening, the angle
+there, the arm's posture: `winjax.env.diagnostics`); writes JSON with device, versions, config and date.
 """
 
 from __future__ import annotations
@@ -112,6 +113,7 @@ def main(argv=None) -> int:
         on_chunk=on_chunk,
     )
     curves = eval_curves(res.evals, len(lanes))
+    approach = final_approach(env, res, args.max_steps, crit.eval_episodes)
     updates, per_lane = curves["update"].tolist(), curves["success_rate"]
     rows = []
     for i, (lr, g, s, e) in enumerate(grid):
@@ -134,6 +136,7 @@ def main(argv=None) -> int:
                 final_pickup_mean=float(np.nanmean(curves["pickup_rate"][lane_ids, -1])),
                 final_collision_mean=float(np.nanmean(curves["collision_rate"][lane_ids, -1])),
                 success_curves=np.round(per_lane[lane_ids], 4).tolist(),
+                final_approach=[approach[j] for j in lane_ids],
             )
         )
     steps_per_update = ppo.env_steps_per_update
@@ -152,6 +155,9 @@ def main(argv=None) -> int:
             f"{r['final_success_mean']:.2f}, pickup {r['final_pickup_mean']:.2f}, "
             f"collision {r['final_collision_mean']:.2f}"
         )
+        for j, (hit, a) in enumerate(zip(r["updates_to_success"], r["final_approach"], strict=True)):
+            if hit is None:
+                print(f"  seed {j} never reached it; its final policy's closest approach: {a}")
     if args.out:
         write_json(
             args.out,
@@ -170,6 +176,24 @@ def main(argv=None) -> int:
         )
         print(f"wrote {os.path.abspath(args.out)}")
     return 0
+
+
+def final_approach(env, res, steps: int, episodes: int) -> list[dict]:
+    """Per lane: where its final deterministic policy takes the window (`winjax.env.diagnostics`), from
+    ``episodes`` start states drawn apart from the evals'."""
+    import jax
+
+    from winjax.env import diagnostics
+
+    keys = jax.random.split(jax.random.key(12345), episodes)
+
+    def lane(learner):
+        act = lambda state: res.ppo.act(learner, state.obs)  # noqa: E731
+        return jax.vmap(lambda k: diagnostics.closest_approach(env, act, k, steps))(keys)
+
+    out = jax.jit(jax.vmap(lane))(res.carry.learner)
+    lanes = jax.tree.leaves(out)[0].shape[0]
+    return [diagnostics.summary(jax.tree.map(lambda x, j=j: x[j], out)) for j in range(lanes)]
 
 
 if __name__ == "__main__":

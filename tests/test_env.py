@@ -271,3 +271,31 @@ def test_env_config_names_a_bad_field():
     ):
         EnvConfig(warp_naconmax=2.5)
     assert EnvConfig().warp_njmax is None  # winjax's WARP_NJMAX rows, not Warp's 64
+
+
+def test_closest_approach_of_the_scripted_plan_and_of_standing_still(c_env):
+    from winjax.env import diagnostics
+
+    actions = jnp.asarray(scripted_actions(c_env))
+
+    def run(plan):
+        def act(state):
+            return jnp.where(plan, actions[jnp.minimum(state.step, actions.shape[0] - 1)], 0.0)
+
+        return diagnostics.closest_approach(c_env, act, jax.random.key(0), 200)
+
+    both = jax.jit(jax.vmap(run))(jnp.array([True, False]))
+    plan, still = (diagnostics.summary(jax.tree.map(lambda x, i=i: x[i : i + 1], both)) for i in (0, 1))
+    cfg = c_env.config
+    assert plan["pickup_rate"] == 1.0 and plan["success_rate"] == 1.0 and plan["collision_rate"] == 0.0
+    assert plan["closest_pos_err_m"] < cfg.install_pos_tol
+    assert plan["angle_at_closest_deg"] < np.degrees(cfg.install_rot_tol)
+    assert plan["min_angle_deg"] <= plan["angle_at_closest_deg"]
+    np.testing.assert_allclose(
+        np.linalg.norm(plan["offset_at_closest_m"]), plan["closest_pos_err_m"], atol=1e-3
+    )
+    assert len(plan["qpos_at_closest"]) == 7
+    # Never holding the window: no closest approach to report.
+    assert still["pickup_rate"] == 0.0 and still["success_rate"] == 0.0
+    assert np.isnan(still["closest_pos_err_m"]) and still["offset_at_closest_m"] is None
+    assert not bool(both.grasped[1]) and bool(jnp.isinf(both.pos_err[1]))
