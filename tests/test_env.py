@@ -297,5 +297,5 @@ def test_closest_approach_of_the_scripted_plan_and_of_standing_still(c_env):
     assert len(plan["qpos_at_closest"]) == 7
     # Never holding the window: no closest approach to report.
     assert still["pickup_rate"] == 0.0 and still["success_rate"] == 0.0
-    assert np.isnan(still["closest_pos_err_m"]) and still["offset_at_closest_m"] is None
+    assert still["closest_pos_err_m"] is None and still["offset_at_closest_m"] is None
     assert not bool(both.grasped[1]) and bool(jnp.isinf(both.pos_err[1]))

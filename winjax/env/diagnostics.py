@@ -98,14 +98,14 @@ def closest_approach(
 def summary(a: Approach) -> dict:
     """Means and medians over the episodes of one lane (host numbers, for a report or JSON).
 
-    ``pos_err`` and the angles are medians over the episodes that picked the window up (NaN if none
-    did); the angles are in degrees.
+    ``pos_err`` and the angles are medians over the episodes that picked the window up (None if none
+    did, so the dict goes into strict JSON); the angles are in degrees.
     """
     import numpy as np
 
     a = jax.tree.map(np.asarray, a)
     held = a.grasped
-    med = lambda x: float(np.median(x[held])) if held.any() else float("nan")  # noqa: E731
+    med = lambda x: float(np.median(x[held])) if held.any() else None  # noqa: E731
     return dict(
         pickup_rate=float(held.mean()),
         success_rate=float(a.installed.mean()),
