@@ -16,8 +16,10 @@ there, the arm's posture: `winjax.env.diagnostics`); writes JSON with device, ve
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import itertools
+import json
 import os
 import sys
 import time
@@ -42,7 +44,16 @@ def main(argv=None) -> int:
     ap.add_argument("--log-std", type=float, nargs="+", default=[-0.5])
     ap.add_argument("--ent-coef", type=float, nargs="+", default=[0.0])
     ap.add_argument(
-        "--rotation-shaping", type=float, default=0.0, help="EnvConfig.shaping_window_rotation [per radian]"
+        "--rotation-shaping",
+        type=float,
+        default=None,
+        help="EnvConfig.shaping_window_rotation [per radian] (default: EnvConfig.shaped()'s)",
+    )
+    ap.add_argument(
+        "--target-shaping",
+        type=float,
+        default=None,
+        help="EnvConfig.shaping_window_to_target [per metre] (default: EnvConfig.shaped()'s)",
     )
     ap.add_argument("--max-steps", type=int, default=200, help="episode time limit (control steps)")
     ap.add_argument("--out", default=None, help="JSON path (default: none)")
@@ -70,7 +81,14 @@ def main(argv=None) -> int:
         mjx_impl=args.impl,
         observation="rich",
         max_steps=args.max_steps,
-        shaping_window_rotation=args.rotation_shaping,
+        **{
+            k: v
+            for k, v in (
+                ("shaping_window_rotation", args.rotation_shaping),
+                ("shaping_window_to_target", args.target_shaping),
+            )
+            if v is not None
+        },
     )
     env = make_env(warp_sized_for(env_cfg, len(lanes) * max(args.envs, crit.eval_episodes)))
     ppo = PPOConfig(
@@ -142,7 +160,7 @@ def main(argv=None) -> int:
     steps_per_update = ppo.env_steps_per_update
     print(
         f"# tune_learner ({device_name()}): {args.backend}{'/' + args.impl if args.backend == 'mjx' else ''}, "
-        f"rotation shaping {args.rotation_shaping:g}, "
+        f"shaping: target {env_cfg.shaping_window_to_target:g}/m, angle {env_cfg.shaping_window_rotation:g}/rad, "
         f"{args.envs} envs x {args.unroll} unroll, {args.minibatches} minibatches x {args.epochs} epochs, "
         f"{len(lanes)} lanes, {res.compile_s:.1f}s compile, {clock[-1] if clock else 0:.0f}s total, "
         f"{steps_per_update:,} env steps per update"
@@ -165,7 +183,11 @@ def main(argv=None) -> int:
                 date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
                 device=device_name(),
                 versions=versions(),
-                config=dict(vars(args), env_steps_per_update=steps_per_update),
+                config=dict(
+                    vars(args),
+                    env_steps_per_update=steps_per_update,
+                    env=json.loads(json.dumps(dataclasses.asdict(env_cfg), default=str)),
+                ),
                 eval_updates=updates,
                 compile_s=res.compile_s,
                 wall_s=clock[-1] if clock else None,
