@@ -42,8 +42,15 @@ def make():
 
 
 def _phi(info):
-    """winjax's shaped potential from a step's info."""
-    return -((0.0 if info["grasped"] else info["grasp_dist"]) + info["pos_err"] + info["rot_err"])
+    """winjax's shaped potential from a step's info, with `EnvConfig.shaped()`'s weights."""
+    from winjax.env.config import EnvConfig
+
+    e = EnvConfig.shaped()
+    return -(
+        e.shaping_ee_to_window * (0.0 if info["grasped"] else info["grasp_dist"])
+        + e.shaping_window_to_target * info["pos_err"]
+        + e.shaping_window_rotation * info["rot_err"]
+    )
 
 
 def _move_tool_above_grasp_point(env, height):
@@ -106,7 +113,8 @@ def test_constants_match_winjax():
         e.target_xyz_range,
     )
     assert (peer.TARGET_YAW_RANGE, peer.JOINT_NOISE) == (e.target_yaw_range, e.joint_noise)
-    assert peer.SHAPING_WEIGHT == e.shaping_ee_to_window == e.shaping_window_to_target
+    assert peer.SHAPING_WEIGHT == e.shaping_ee_to_window
+    assert peer.TARGET_SHAPING_WEIGHT == e.shaping_window_to_target
     assert peer.ROTATION_SHAPING_WEIGHT == e.shaping_window_rotation
 
 

@@ -59,7 +59,8 @@ STEP_PENALTY = -1.0 / 3000.0
 WINDOW_XY_RANGE, WINDOW_YAW_RANGE = 0.025, 0.05
 TARGET_XYZ_RANGE, TARGET_YAW_RANGE = 0.02, 0.05
 JOINT_NOISE = 0.02
-SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_ee = w_target = 1 [reward per metre]
+SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_ee = 1 [reward per metre]
+TARGET_SHAPING_WEIGHT = 3.0  # EnvConfig.shaped(): w_target = 3 [reward per metre]
 ROTATION_SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_rot = 1 [reward per radian]
 
 EE_LINK = 6  # pybullet index of lbr_iiwa_link_7 (the flange link)
@@ -160,7 +161,7 @@ class PyBulletWindowEnv(gym.Env):
         self.max_steps = int(max_steps)
         self.shaped = bool(shaped)
         self.w_ee = SHAPING_WEIGHT if shaped else 0.0
-        self.w_target = SHAPING_WEIGHT if shaped else 0.0
+        self.w_target = TARGET_SHAPING_WEIGHT if shaped else 0.0
         self.w_rot = ROTATION_SHAPING_WEIGHT if shaped else 0.0
         self.noise = dict(
             window_xy=window_xy_range,

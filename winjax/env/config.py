@@ -121,11 +121,14 @@ class EnvConfig:
     def shaped(cls, **overrides) -> EnvConfig:
         """The default task with potential-based shaping: learnable by PPO alone on a laptop.
 
-        Shaping: towards the window (1 per metre), then the window towards the target (1 per metre) and
+        Shaping: towards the window (1 per metre), then the window towards the target (3 per metre) and
         its orientation towards the target's (1 per radian). Without the orientation term learners held
         the window at the opening and found the 15-degree install test by chance: on MJX Warp 13 of 32
-        seeds within 400 updates (H100); with it, 5 of 6 on the CPU (median 160 updates)."""
-        base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=1.0, shaping_window_rotation=1.0)
+        seeds within 400 updates (H100); with it, 5 of 6 on the CPU (median 160 updates). The seed
+        that still failed aligned the window (0.3 degrees) but held it 14 cm short of the opening in
+        another arm posture, though a contact-free joint path to the install pose exists from there; at
+        3 per metre all 6 seeds reached it (median 140; `benchmarks/README.md`, session 8)."""
+        base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=3.0, shaping_window_rotation=1.0)
         base.update(overrides)
         return cls(**base)
 
