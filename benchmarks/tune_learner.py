@@ -16,10 +16,8 @@ there, the arm's posture: `winjax.env.diagnostics`); writes JSON with device, ve
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import itertools
-import json
 import os
 import sys
 import time
@@ -186,7 +184,7 @@ def main(argv=None) -> int:
                 config=dict(
                     vars(args),
                     env_steps_per_update=steps_per_update,
-                    env=json.loads(json.dumps(dataclasses.asdict(env_cfg), default=str)),
+                    env=env_cfg,  # write_json writes a dataclass as its dict
                 ),
                 eval_updates=updates,
                 compile_s=res.compile_s,

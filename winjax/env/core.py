@@ -201,6 +201,16 @@ def _grasp_point(env: Env, phys) -> jax.Array:
     return wpos + geometry.quat_rotate(wquat, jnp.array([0.0, 0.0, c.window_half[2]], wpos.dtype))
 
 
+def window_target_error(env: Env, phys) -> tuple[jax.Array, jax.Array]:
+    """The window's offset from the target (window minus target position, [3]) and the angle between
+    their poses up to the panel's symmetry [rad]: what the installation test compares."""
+    ids = env.scene.ids
+    wpos = phys.qpos[ids.window_qpos : ids.window_qpos + 3]
+    wquat = phys.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
+    tpos, tquat = phys.mocap_pos[ids.target_mocap], phys.mocap_quat[ids.target_mocap]
+    return wpos - tpos, geometry.panel_angle(wquat, tquat)
+
+
 def arm_window_distance(env: Env, phys) -> jax.Array:
     """Signed distance between the arm (links 1-7 and the base, not the tool) and the window."""
     ids, c = env.scene.ids, env.consts
@@ -306,11 +316,8 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
     with jax.named_scope("env/task"):
         ee = new.sensordata[ids.sensor_ee_pos : ids.sensor_ee_pos + 3]
         grasp_dist = jnp.linalg.norm(ee - _grasp_point(env, new))
-        wpos = new.qpos[ids.window_qpos : ids.window_qpos + 3]
-        wquat = new.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
-        tpos, tquat = new.mocap_pos[ids.target_mocap], new.mocap_quat[ids.target_mocap]
-        pos_err = jnp.linalg.norm(wpos - tpos)
-        rot_err = geometry.panel_angle(wquat, tquat)
+        offset, rot_err = window_target_error(env, new)
+        pos_err = jnp.linalg.norm(offset)
         collided = arm_window_distance(env, new) < cfg.collision_margin
         picked = ~grasped & (grasp_dist < cfg.pickup_threshold)
         installed = grasped & (pos_err < cfg.install_pos_tol) & (rot_err < cfg.install_rot_tol)
@@ -330,6 +337,7 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
 
     # The nearer weld switches on for the next control step; the window's weight loads the arm then.
     tool_quat = new.sensordata[ids.sensor_ee_quat : ids.sensor_ee_quat + 4]
+    wquat = new.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
     rel = geometry.quat_mul(geometry.quat_conj(tool_quat), wquat)
     along = jnp.abs(rel[1]) >= jnp.abs(rel[2])  # |<rel, (0,1,0,0)>| vs |<rel, (0,0,1,0)>|
     weld = jnp.array(ids.weld_eqs)

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from winjax.env import core, geometry
+from winjax.env import core
 from winjax.types import EnvState
 
 
@@ -58,24 +58,21 @@ def closest_approach(
     def body(carry, _):
         s, best, ended = carry
         s2 = core.step(env, s, act(s))
-        ph = s2.physics
-        wpos = ph.qpos[ids.window_qpos : ids.window_qpos + 3]
-        wquat = ph.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
-        tpos, tquat = ph.mocap_pos[ids.target_mocap], ph.mocap_quat[ids.target_mocap]
+        offset, angle = core.window_target_error(env, s2.physics)
         live = ~ended & s2.task.grasped
-        err = jnp.where(live, jnp.linalg.norm(wpos - tpos), inf)
-        angle = jnp.where(live, geometry.panel_angle(wquat, tquat), inf)
+        err = jnp.where(live, jnp.linalg.norm(offset), inf)
+        angle = jnp.where(live, angle, inf)
         closer = err < best.pos_err
         keep = lambda new, old: jnp.where(closer, new, old)  # noqa: E731
         best = Approach(
-            grasped=best.grasped | (~ended & s2.task.grasped),
+            grasped=best.grasped | live,
             installed=best.installed | (~ended & s2.task.installed),
             collided=best.collided | (~ended & s2.task.collided),
             pos_err=jnp.minimum(err, best.pos_err),
             angle_at_closest=keep(angle, best.angle_at_closest),
             min_angle=jnp.minimum(angle, best.min_angle),
-            offset=keep(wpos - tpos, best.offset),
-            qpos=keep(ph.qpos[jnp.array(ids.arm_qpos)], best.qpos),
+            offset=keep(offset, best.offset),
+            qpos=keep(s2.physics.qpos[jnp.array(ids.arm_qpos)], best.qpos),
         )
         return (s2, best, ended | s2.done), None
 
