@@ -41,11 +41,16 @@ def test_every_agent_is_timed_and_none_is_dropped(quick):
 
 
 def test_groups_share_one_compiled_program(quick):
+    """Every group, whatever its agents' strategies, runs the one program compiled first."""
     p, r, _, _ = quick
-    groups = [g for g in r["winjax"]["groups"] if g["strategy"] == "paper"]
-    paper_agents = sum(1 for s in p.settings() if s.strategy == "paper") * p.seeds
-    assert len(groups) == -(-paper_agents // p.max_agents) >= 2
+    groups = r["winjax"]["groups"]
+    assert len(groups) == -(-p.agents // p.max_agents) >= 2
     assert groups[0]["compile_s"] > 0 and all(g["compile_s"] == 0 for g in groups[1:])
+    assert {g["strategy"] for g in groups} == {"switch+dapg"}  # paper and recompute+dapg
+    # The groups mix strategies: a group is a slice of the agents, not of one strategy.
+    ids = set(groups[1]["agents"])
+    strategies = {a["strategy"] for a in r["agents"] if a["demo"] is not None and a["agent"] in ids}
+    assert strategies == {"paper", "recompute+dapg"}
 
 
 def test_results_carry_device_versions_config_and_criteria(quick, tmp_path):
@@ -100,10 +105,6 @@ def test_strategies_are_compared_with_m1_and_paper(quick):
     assert "vs_paper" in other and "vs_paper" not in strat["paper N2"]
     assert set(other["per_demo"]) == {"0", "1"} or set(other["per_demo"]) == {0, 1}
     assert sum(other["counts_vs_M1"].values()) == len(p.demos)
-    # One program per strategy: the recompute+dapg group compiled its own.
-    groups = r["winjax"]["groups"]
-    assert [g["strategy"] for g in groups] == ["paper", "paper", "recompute+dapg"]
-    assert groups[2]["compile_s"] > 0
     assert "strategies (M2 runs pooled" in lines[-1]
 
 

@@ -343,6 +343,50 @@ def test_reset_strategy_starts_episodes_from_demo_states():
     assert np.all(np.diff(back) >= 0)
 
 
+def test_union_strategy_and_switches():
+    comps = [("paper",), ("recompute",), ("recompute", "dapg"), ("paper", "sil"), ("paper", "reset")]
+    union = D.union_strategy(comps)
+    assert union == ("switch", "dapg", "sil", "reset")
+    assert D.union_strategy([("paper",), ("paper", "sil")]) == ("paper", "sil")
+    hp = HParams.create(demo_updates=20)
+    dapg = D.hparams_for(hp, ("recompute", "dapg"), union)
+    assert int(dapg.demo_recompute) == 1 and float(dapg.dapg_lambda0) == float(hp.dapg_lambda0)
+    assert float(dapg.sil_coef) == 0 and float(dapg.reset_fraction) == 0 and float(dapg.demo_fraction) == 1
+    reset = D.hparams_for(hp, ("reset",), union)  # no slot strategy of its own: an empty slot
+    assert float(reset.demo_fraction) == 0 and float(reset.reset_fraction) == float(hp.reset_fraction)
+    assert int(reset.demo_recompute) == 0 and float(reset.dapg_lambda0) == 0
+    with pytest.raises(ValueError, match="cannot run"):
+        D.hparams_for(hp, ("recompute",), ("paper", "sil"))
+    with pytest.raises(ValueError, match="cannot run"):
+        D.hparams_for(hp, ("paper", "dapg"), ("paper", "sil"))
+
+
+UNION_RUNS = ["paper", "recompute", "dapg", "sil", "reset"]
+
+
+def test_one_program_runs_every_strategy():
+    """The union program's runs, switched by their `HParams`, are the single-strategy programs' runs."""
+    union = D.union_strategy([tuple(n.split("+")) for n in UNION_RUNS])
+    keys, hp = _lanes()
+    run_hp = jax.tree.map(lambda x: x[1], hp)  # the lane with N = 3
+    hps = stack_hparams([D.hparams_for(run_hp, (n,), union) for n in UNION_RUNS])
+    fn = _program("+".join(union))
+    got = jax.block_until_ready(fn(jnp.stack([keys[1]] * len(UNION_RUNS)), hps))
+    for i, name in enumerate(UNION_RUNS):
+        want = _result(name)
+        for a, b in zip(_leaves(want.carry.learner.params), _leaves(got.carry.learner.params), strict=True):
+            np.testing.assert_allclose(b[i], a[1], rtol=1e-5, atol=1e-6, err_msg=name)
+        for field in ("policy_loss", "value_loss", "episode_return", "dapg_loss", "sil_loss", "reset_starts"):
+            np.testing.assert_allclose(
+                getattr(got.metrics, field)[i],
+                getattr(want.metrics, field)[1],
+                rtol=1e-5,
+                atol=1e-6,
+                err_msg=f"{name} {field}",
+            )
+    assert fn._cache_size() == 1
+
+
 def test_warm_starts_fit_the_demo():
     cfg = dataclasses.replace(CONFIG, demo_strategy="dapg", bc_steps=50, critic_steps=50)
     ppo = make_ppo(_bank(), cfg, _demos())

@@ -102,7 +102,8 @@ class ConvergencePreset:
         brax: run brax's PPO on the same env, same batch shape, for ``brax_budget_updates`` updates.
         pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
-        strategies: demo strategies compared (one compiled program each; M1 runs with the first).
+        strategies: demo strategies compared, all in one compiled program (`union_strategy`); M1's
+            setting is labelled with the first.
     """
 
     name: str
@@ -271,7 +272,7 @@ def _strategies() -> ConvergencePreset:
         "issue 7: the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
         "5 seeds x ten demonstrations, N = 20",
         seeds=5,
-        max_agents=55,
+        max_agents=255,  # one program: M1 and the five strategies x ten demos x 5 seeds
         solo=False,
         brax=False,
         paper_seed0=False,
@@ -468,10 +469,11 @@ def warm_up(env) -> float:
 def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=print, on_group=None) -> dict:
     """Trains every agent of the preset; per agent its curves, and per group its clock and compile.
 
-    Agents of one strategy share one compiled program (groups of at most ``max_agents``, the last one
-    padded); ``on_group(partial_run)`` is called after each group, e.g. to write partial results.
+    Agents share one compiled program, whatever their strategy (groups of at most ``max_agents``, the
+    last one padded); ``on_group(partial_run)`` is called after each group, e.g. to write partial results.
     """
     from winjax.env import make_env
+    from winjax.ppo.demo import hparams_for, union_strategy
     from winjax.ppo.driver import ProgramCache
 
     env = make_env(warp_sized(p))
@@ -484,34 +486,33 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
         log(
             f"winjax: MJX Warp kernels built and loaded in {run['warmup_s']:.1f}s (not counted in the clocks)"
         )
+    # Every strategy in one program: compiled for their union, each agent's HParams switch off what
+    # its own strategy lacks (winjax.ppo.demo.hparams_for), so strategies vmap like seeds and N.
+    names = {st: dataclasses.replace(p.ppo, demo_strategy=st).demo_strategies for st in p.strategies}
+    union = union_strategy(list(names.values()))
+    hps = [hparams_for(hp, names[s.strategy], union) for hp, (s, _) in zip(hps, agents, strict=True)]
+    ppo = dataclasses.replace(p.ppo, demo_strategy=union)
+    programs = ProgramCache()
     size = min(p.max_agents, len(agents))
-    for strategy in p.strategies:
-        ids = [i for i, (s, _) in enumerate(agents) if s.strategy == strategy]
-        if not ids:
-            continue
-        ppo = dataclasses.replace(p.ppo, demo_strategy=strategy)
-        programs = ProgramCache()
-        size = min(p.max_agents, len(ids))
-        for start in range(0, len(ids), size):
-            members = ids[start : start + size]
-            chunk, real = _pad([hps[i] for i in members], size)
-            log(
-                f"winjax: {strategy}: agents {members[0]}-{members[-1]} of {len(agents)} ({size} per program)"
-            )
-            g = run_group(
-                env, dataclasses.replace(p, ppo=ppo), chunk, demos, seed + members[0], progress, programs, log
-            )
-            g["agents"] = members
-            g["strategy"] = strategy
-            g["curves"] = {k: (v[:real] if v.ndim == 2 else v) for k, v in g["curves"].items()}
-            g["update_rows"] = [r for r in g["update_rows"] if r["seed"] < real]
-            run["groups"].append(g)
-            log(
-                f"winjax: group done in {g['total_s']:.1f}s (compile {g['compile_s']:.1f}s), "
-                f"{g['updates']} updates, {g['env_steps_per_s']:,.0f} env steps/s, stop: {g['stop_reason']}"
-            )
-            if on_group is not None:
-                on_group(run)
+    label = "+".join(union)
+    for start in range(0, len(agents), size):
+        members = list(range(start, min(start + size, len(agents))))
+        chunk, real = _pad([hps[i] for i in members], size)
+        log(f"winjax: {label}: agents {members[0]}-{members[-1]} of {len(agents)} ({size} per program)")
+        g = run_group(
+            env, dataclasses.replace(p, ppo=ppo), chunk, demos, seed + members[0], progress, programs, log
+        )
+        g["agents"] = members
+        g["strategy"] = label
+        g["curves"] = {k: (v[:real] if v.ndim == 2 else v) for k, v in g["curves"].items()}
+        g["update_rows"] = [r for r in g["update_rows"] if r["seed"] < real]
+        run["groups"].append(g)
+        log(
+            f"winjax: group done in {g['total_s']:.1f}s (compile {g['compile_s']:.1f}s), "
+            f"{g['updates']} updates, {g['env_steps_per_s']:,.0f} env steps/s, stop: {g['stop_reason']}"
+        )
+        if on_group is not None:
+            on_group(run)
     return run
 
 

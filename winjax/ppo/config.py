@@ -47,8 +47,8 @@ class PPOConfig:
             tail of the env-major batch; it holds agent rows whenever no demo row is active there.
         demo_strategy: which demonstration strategies run: a name of `winjax.ppo.demo.STRATEGIES`, several
             joined by ``+`` (``"recompute+dapg"``) or a tuple of names. At most one *slot* strategy
-            (``paper`` or ``recompute``: how demo rows in the batch get log p, advantages and targets;
-            without one the slot keeps agent rows); any of the *added* ones (``dapg``, ``sil``: loss
+            (``paper``, ``recompute``, or ``switch``: either, per run: how demo rows in the batch get
+            log p, advantages and targets; without one the slot keeps agent rows); any of the *added* ones (``dapg``, ``sil``: loss
             terms on the demo rows; ``reset``: episodes started from demo states). See
             `demo_strategies` and `winjax.ppo.demo`.
         bc_steps: behaviour-cloning warm start: Adam steps on ``-mean log π(a|s)`` over the run's demo
@@ -197,6 +197,8 @@ class HParams:
             ``[start, start + reset_window]`` (clipped to the demo), so a rollout's demo starts
             spread over the part of the demo already learned; 0: all begin at the start.
         warmstart_lr: Adam step size of the behaviour-cloning and critic warm starts.
+        demo_recompute: the ``switch`` slot strategy: 1 fills the slot as ``recompute``, 0 as
+            ``paper`` (other strategies ignore it).
     """
 
     policy_lr: jax.Array
@@ -221,6 +223,7 @@ class HParams:
     reset_step: jax.Array
     reset_window: jax.Array
     warmstart_lr: jax.Array
+    demo_recompute: jax.Array
 
     @classmethod
     def create(
@@ -248,6 +251,7 @@ class HParams:
         reset_step: int = 10,
         reset_window: int = 0,
         warmstart_lr: float = 1e-3,
+        demo_recompute: int = 0,
     ) -> HParams:
         """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index)."""
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
@@ -275,6 +279,7 @@ class HParams:
             reset_step=i32(reset_step),
             reset_window=i32(reset_window),
             warmstart_lr=f32(warmstart_lr),
+            demo_recompute=i32(demo_recompute),
         )
 
     @classmethod

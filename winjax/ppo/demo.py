@@ -16,7 +16,8 @@ Strategies are chosen statically by name from `STRATEGIES` (``PPOConfig.demo_str
   ``paper`` (the stored fields, as the paper) and ``recompute`` (log p = log π_old(a|s) from the policy
   that starts the update, so the ratio is 1 at the first epoch and PPO's clip is a trust region around
   the demo action; advantages and targets by GAE with the current critic over the demo's rows in
-  order). Without a slot strategy, demo rows never enter the PPO batch.
+  order); ``switch`` is either, per run (``HParams.demo_recompute``). Without a slot strategy, demo
+  rows never enter the PPO batch.
 - *loss* strategies add a term on the run's demo rows (all its valid rows, every minibatch step):
   ``dapg`` (``-λ0 λ1^k E_D[log π(a|s)]``, `dapg_term`) and ``sil`` (self-imitation, `sil_terms`).
 - ``reset``: a fraction p_k of the training envs' auto-resets start from the demo's stored simulator
@@ -24,7 +25,10 @@ Strategies are chosen statically by name from `STRATEGIES` (``PPOConfig.demo_str
   (`ResetState`, `reset_hook`).
 
 Every strategy acts only while ``update_idx < hp.demo_updates`` (N) and every number of it is traced
-from `HParams`: one compiled program serves every N, and with N = 0 a run is M1's bit for bit. The
+from `HParams`: one compiled program serves every N, and with N = 0 a run is M1's bit for bit. Every
+strategy can also be switched off by its weights, so one program compiled for the union of several
+compositions (`union_strategy`) runs each of them (`hparams_for`): strategies side by side in one
+program, as seeds, demos and N are. The
 optional warm starts (``PPOConfig.bc_steps``, ``critic_steps``) run in `PPO.init` when N > 0.
 """
 
@@ -32,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -295,9 +299,20 @@ def _recompute_rows(
     return jax.tree.map(lambda x: x[index], full)
 
 
+def _switch_rows(
+    rows: DemoRows, index: jax.Array, params: Params, obs_stats: ObsStats, networks: Networks, hp: HParams
+) -> Batch:
+    paper = _gather_rows(rows, index, params, obs_stats, networks, hp)
+    recomputed = _recompute_rows(rows, index, params, obs_stats, networks, hp)
+    use = hp.demo_recompute > 0
+    return jax.tree.map(lambda a, b: jnp.where(use, a, b), recomputed, paper)
+
+
 STRATEGIES: dict[str, DemoStrategy] = {
     "paper": DemoStrategy(prepare=prepare_rows, slot_rows=_gather_rows, kind="slot"),
     "recompute": DemoStrategy(prepare=prepare_rows, slot_rows=_recompute_rows, kind="slot"),
+    # paper or recompute per run (HParams.demo_recompute): lets one program hold runs of both.
+    "switch": DemoStrategy(prepare=prepare_rows, slot_rows=_switch_rows, kind="slot"),
     "dapg": DemoStrategy(kind="loss"),
     "sil": DemoStrategy(kind="loss"),
     "reset": DemoStrategy(kind="reset"),
@@ -321,6 +336,50 @@ def slot_strategy(names: tuple[str, ...]) -> DemoStrategy | None:
     """The composition's slot strategy, or None."""
     slots = [STRATEGIES[n] for n in names if STRATEGIES[n].kind == "slot"]
     return slots[0] if slots else None
+
+
+def union_strategy(compositions: Sequence[tuple[str, ...]]) -> tuple[str, ...]:
+    """One composition that can run every one of ``compositions``, each as its runs' `HParams`
+    (`hparams_for`) switch off what that composition lacks: one compiled program for all of them.
+
+    The added strategies are united; the slot is ``paper`` or ``recompute`` if that is the only one
+    named, and ``switch`` if both are.
+    """
+    names: list[str] = []
+    for comp in compositions:
+        for n in check_strategies(tuple(comp)):
+            if n not in names:
+                names.append(n)
+    slots = [n for n in names if STRATEGIES[n].kind == "slot"]
+    if len(slots) > 1:
+        names = ["switch"] + [n for n in names if n not in slots]
+    return check_strategies(tuple(names))
+
+
+def hparams_for(hp: HParams, own: tuple[str, ...], union: tuple[str, ...]) -> HParams:
+    """``hp`` for a run of composition ``own`` inside a program compiled for ``union``
+    (`union_strategy`): every strategy of the union that ``own`` lacks is switched off by its weight
+    (no demo rows in the slot, λ0 = 0, no self-imitation, no demo starts), and ``switch`` picks
+    ``own``'s slot. The run then computes what a program of ``own`` alone computes."""
+    own, union = check_strategies(tuple(own)), check_strategies(tuple(union))
+    own_slot = [n for n in own if STRATEGIES[n].kind == "slot"]
+    union_slot = [n for n in union if STRATEGIES[n].kind == "slot"]
+    fits = all(n in union for n in own if STRATEGIES[n].kind != "slot") and (
+        not own_slot or own_slot == union_slot or union_slot == ["switch"]
+    )
+    if not fits:
+        raise ValueError(f"a program of strategies {union} cannot run {own}: build it with union_strategy")
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    changes = {"demo_recompute": jnp.asarray(int(own_slot == ["recompute"]), jnp.int32)}
+    if union_slot and not own_slot:
+        changes["demo_fraction"] = f32(0.0)
+    if "dapg" in union and "dapg" not in own:
+        changes["dapg_lambda0"] = f32(0.0)
+    if "sil" in union and "sil" not in own:
+        changes["sil_coef"] = f32(0.0)
+    if "reset" in union and "reset" not in own:
+        changes["reset_fraction"] = f32(0.0)
+    return hp.replace(**changes)
 
 
 # --- added loss terms ------------------------------------------------------------------------------
