@@ -178,6 +178,8 @@ def test_cli_rejects_bad_values_in_one_line(capsys):
         main(["bench", "convergence", "--preset", "nope"])
     assert main(["bench", "convergence", "--no-solo", "--solo-only"]) == 2
     assert "--no-solo and --solo-only contradict" in capsys.readouterr().err
+    assert main(["bench", "convergence", "--budget-minutes", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "winjax: error: --budget-minutes must be > 0, got 0.0"
 
 
 def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
@@ -188,6 +190,13 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
     )
     p = cli.resolve(args)
     assert p.env.backend == "c" and p.demos == (3, 0) and p.env.mjx_impl == "warp"
+    assert p.budget_minutes is None
+    assert (
+        cli.resolve(
+            build_parser().parse_args(["bench", "convergence", "--budget-minutes", "2.5"])
+        ).budget_minutes
+        == 2.5
+    )
     assert [s.demo for s in p.settings() if s.demo is not None][:2] == [3, 0]
     for bad, message in (
         (["--demos", "10"], "--demos: '10' is not a bundled demonstration index (0..9)"),

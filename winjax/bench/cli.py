@@ -26,6 +26,13 @@ def add_parser(sub) -> None:
     c.add_argument(
         "--budget-updates", type=int, default=None, help="updates per agent (default: the preset's)"
     )
+    c.add_argument(
+        "--budget-minutes",
+        type=float,
+        default=None,
+        help="training and eval minutes per group, compiles apart (default: the preset's); agents not at "
+        "the threshold by then are censored where the group stopped, and the results are written",
+    )
     c.add_argument("--max-agents", type=int, default=None, help="agents per compiled program")
     c.add_argument(
         "--strategies",
@@ -111,6 +118,10 @@ def resolve(args):
     if _at_least("budget-updates", args.budget_updates, 1) is not None:
         changes["budget_updates"] = args.budget_updates
         changes["ppo"] = dataclasses.replace(p.ppo, num_updates=args.budget_updates)
+    if args.budget_minutes is not None:
+        if not args.budget_minutes > 0:
+            raise ValueError(f"--budget-minutes must be > 0, got {args.budget_minutes}")
+        changes["budget_minutes"] = args.budget_minutes
     if _at_least("max-agents", args.max_agents, 1) is not None:
         changes["max_agents"] = args.max_agents
     if args.backend is not None:

@@ -419,7 +419,8 @@ def _chunk_line(info, p: ConvergencePreset) -> str:
     done = sum(r >= p.criteria.success_rate for r in rates)
     return (
         f"winjax: update {info.updates}/{p.budget_updates}, {info.steps_per_s:,.0f} env steps/s, "
-        f"success mean {np.mean(rates) if rates else math.nan:.2f}, {done}/{len(rates)} agents at threshold"
+        f"success mean {np.mean(rates) if rates else math.nan:.2f}, {done}/{len(rates)} agents at threshold "
+        f"(chunk {info.chunk_s:.1f}s, eval {info.eval_s:.1f}s, compiles so far {info.compile_s:.1f}s)"
     )
 
 

@@ -103,6 +103,9 @@ class ChunkInfo:
     env_steps: int
     evals: list[dict]
     steps_per_s: float
+    chunk_s: float = math.nan  # this chunk's training seconds
+    eval_s: float = math.nan  # its eval's seconds
+    compile_s: float = math.nan  # compiling so far (chunk and eval programs)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -507,7 +510,9 @@ def train(
                 if store is not None and driver["chunks"] % checkpoint_every == 0:
                     save()
                 if on_chunk is not None:
-                    on_chunk(ChunkInfo(done, done * per_update, eval_rows, steps_per_s))
+                    on_chunk(
+                        ChunkInfo(done, done * per_update, eval_rows, steps_per_s, chunk_s, eval_s, compile_s)
+                    )
         save()
     finally:
         if bar is not None:
