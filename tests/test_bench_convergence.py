@@ -191,6 +191,10 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
     p = cli.resolve(args)
     assert p.env.backend == "c" and p.demos == (3, 0) and p.env.mjx_impl == "warp"
     assert p.budget_minutes is None
+    swept = cli.resolve(
+        build_parser().parse_args(["bench", "convergence", "--preset", "full", "--n-values", "20,50"])
+    )
+    assert swept.n_values == (20, 50) and swept.agents == swept.seeds * (1 + 2 * len(swept.demos))
     assert (
         cli.resolve(
             build_parser().parse_args(["bench", "convergence", "--budget-minutes", "2.5"])
@@ -202,6 +206,9 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
         (["--demos", "10"], "--demos: '10' is not a bundled demonstration index (0..9)"),
         (["--demos", "1,1"], "--demos must name distinct indices, got '1,1'"),
         (["--preset", "cpu", "--demos", "1"], "--demos: preset 'cpu' runs no demonstrations"),
+        (["--n-values", "0"], "--n-values: '0' is not a whole number of updates >= 1"),
+        (["--n-values", "5,5"], "--n-values must name distinct values, got '5,5'"),
+        (["--preset", "cpu", "--n-values", "5"], "--n-values: preset 'cpu' runs no demonstrations"),
     ):
         assert main(["bench", "convergence", *bad]) == 2
         assert capsys.readouterr().err.strip() == f"winjax: error: {message}"

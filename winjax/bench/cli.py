@@ -53,6 +53,12 @@ def add_parser(sub) -> None:
         help="comma-separated bundled demonstration indices to run, e.g. 0,3 (default: the preset's)",
     )
     c.add_argument(
+        "--n-values",
+        default=None,
+        help="comma-separated N (updates with demonstrations) swept for every demonstration, e.g. "
+        "20,50,100 (default: the preset's); all in the same program",
+    )
+    c.add_argument(
         "--warp-graph-mode",
         default=None,
         help="who captures MJX Warp's CUDA graphs: NONE, JAX, WARP, WARP_STAGED or WARP_STAGED_EX "
@@ -107,6 +113,19 @@ def _demo_indices(text: str, p) -> tuple[int, ...]:
     return tuple(out)
 
 
+def _n_values(text: str, p) -> tuple[int, ...]:
+    out = []
+    for part in (x.strip() for x in text.split(",") if x.strip()):
+        if not part.isdigit() or int(part) < 1:
+            raise ValueError(f"--n-values: {part!r} is not a whole number of updates >= 1")
+        out.append(int(part))
+    if not out or len(set(out)) != len(out):
+        raise ValueError(f"--n-values must name distinct values, got {text!r}")
+    if not p.demos:
+        raise ValueError(f"--n-values: preset {p.name!r} runs no demonstrations")
+    return tuple(out)
+
+
 def resolve(args):
     """The preset with the command line's changes (each checked, naming the flag)."""
     from winjax.bench.convergence import preset
@@ -130,6 +149,8 @@ def resolve(args):
         changes["env"] = dataclasses.replace(changes.get("env", p.env), mjx_impl=args.impl)
     if args.demos is not None:
         changes["demos"] = _demo_indices(args.demos, p)
+    if args.n_values is not None:
+        changes["n_values"] = _n_values(args.n_values, p)
     if args.warp_graph_mode is not None:
         changes["env"] = dataclasses.replace(changes.get("env", p.env), warp_graph_mode=args.warp_graph_mode)
     if _at_least("pybullet-budget-s", args.pybullet_budget_s, 0) is not None:
