@@ -14,6 +14,7 @@ Prints a table and writes JSON (device, versions, config, date) to --out.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -206,6 +207,10 @@ def main(argv=None):
                     row["bare_mjx"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
                 )
             else:
+                if env.physics.callback != "pure":
+                    # The same step through jax.pure_callback, side by side: what the thinner call saves.
+                    pure = dataclasses.replace(env, physics=dataclasses.replace(env.physics, callback="pure"))
+                    row["winjax_pure_callback"] = bench_winjax(pure, batch, args.steps, args.reps)
                 row["bare_rollout_per_step"] = bench_bare_rollout(env, batch, args.steps, args.reps, True)
                 row["bare_rollout_one_call"] = bench_bare_rollout(env, batch, args.steps, args.reps, False)
                 row["vs_bare_one_call"] = (
@@ -227,6 +232,10 @@ def main(argv=None):
                 f"(per-step calls {row['bare_rollout_per_step']['physics_steps_per_s']:10,.0f})  "
                 f"winjax/bare {row['vs_bare_one_call']:.2f}"
             )
+            if "winjax_pure_callback" in row:
+                extra += (
+                    f"  (pure_callback {row['winjax_pure_callback']['physics_steps_per_s']:10,.0f} phys/s)"
+                )
             if "vs_bare_replay" in row:
                 extra += (
                     f"  same-workload replay {row['bare_replay']['physics_steps_per_s']:10,.0f} phys/s  "
@@ -245,6 +254,7 @@ def main(argv=None):
         "versions": versions(),
         "config": {
             "backend": env.backend,
+            "c_callback": getattr(env.physics, "callback", None),
             "impl": args.impl,
             "substeps": env.physics.substeps,
             "steps_per_call": args.steps,

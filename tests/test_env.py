@@ -299,3 +299,27 @@ def test_closest_approach_of_the_scripted_plan_and_of_standing_still(c_env):
     assert still["pickup_rate"] == 0.0 and still["success_rate"] == 0.0
     assert still["closest_pos_err_m"] is None and still["offset_at_closest_m"] is None
     assert not bool(both.grasped[1]) and bool(jnp.isinf(both.pos_err[1]))
+
+
+def test_c_backend_callbacks_agree_and_bad_one_is_refused(c_env):
+    """buffer_callback (the default, results written into XLA's buffers) and pure_callback step a
+    vmapped batch to the same states, bit for bit; an unknown callback is refused by name."""
+    from winjax.physics.cmujoco import CPhysics
+
+    assert c_env.physics.callback == "buffer"
+    pure = dataclasses.replace(c_env, physics=dataclasses.replace(c_env.physics, callback="pure"))
+    keys = jax.random.split(jax.random.key(5), 3)
+    actions = jax.random.uniform(jax.random.key(6), (12, 3, 7), minval=-1.0, maxval=1.0)
+
+    def run(env):
+        def body(s, a):
+            s = jax.vmap(lambda s, a: step(env, s, a))(s, a)
+            return s, (s.physics.qpos, s.physics.sensordata, s.physics.time, s.reward)
+
+        return jax.jit(lambda k, a: jax.lax.scan(body, jax.vmap(env.reset)(k), a)[1])(keys, actions)
+
+    for x, y in zip(run(c_env), run(pure), strict=True):
+        assert np.all(np.isfinite(np.asarray(x)))
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    with pytest.raises(ValueError, match="callback must be 'buffer' or 'pure', got 'ffi'"):
+        CPhysics.create(c_env.scene.mj_model, 4, 1, callback="ffi")

@@ -1,13 +1,16 @@
-"""C MuJoCo backend: threaded ``mujoco.rollout`` over the batch, reached through ``jax.pure_callback``.
+"""C MuJoCo backend: threaded ``mujoco.rollout`` over the batch, reached through a host callback.
 
 One host call per control step advances every environment of the (possibly nested) vmap batch by
 ``substeps`` physics steps, so the rest of the program (environment, learner) stays one jitted JAX
-program on either backend.
+program on either backend. The call is JAX's ``buffer_callback`` (XLA's buffers handed over as arrays and
+the results written into XLA's output buffers, no copies on either side) where this JAX has it, else
+``jax.pure_callback``; ``CPhysics.callback`` picks one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import threading
 
@@ -17,6 +20,11 @@ import mujoco
 import numpy as np
 from flax import struct
 from mujoco import rollout
+
+try:
+    from jax.experimental.buffer_callback import buffer_callback
+except ImportError:  # an older JAX: pure_callback only
+    buffer_callback = None
 
 _CONTROL_SPEC = (
     mujoco.mjtState.mjSTATE_CTRL
@@ -59,10 +67,34 @@ class _Host:
             )
 
     def __call__(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        """``pure_callback``'s form: returns new (time, qpos, qvel, sensordata) arrays."""
+        time, qpos = np.asarray(time), np.asarray(qpos)
+        batch, m = qpos.shape[:-1], self.model
         # XLA:CPU may run two callbacks of one program at once (independent ops run concurrently); the
         # rollout pool and the MjData are not reentrant, and sharing them unguarded was seen to hang.
         with self.lock:
-            return self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+            last, sensor = self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+            return (
+                np.reshape(last[:, 0], batch).astype(time.dtype),
+                np.reshape(last[:, 1 : 1 + m.nq], batch + (m.nq,)).astype(qpos.dtype),
+                np.reshape(last[:, 1 + m.nq :], batch + (m.nv,)).astype(qpos.dtype),
+                np.reshape(sensor, batch + (m.nsensordata,)).astype(qpos.dtype),
+            )
+
+    def into(self, ctx, out, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        """``buffer_callback``'s form: reads XLA's input buffers in place and writes the results into
+        its output buffers ``out`` = (time, qpos, qvel, sensordata)."""
+        del ctx
+        args = [np.asarray(a) for a in (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)]
+        m = self.model
+        with self.lock:
+            last, sensor = self._rollout(*args)
+            n = last.shape[0]
+            for buffer, value in zip(
+                out, (last[:, 0], last[:, 1 : 1 + m.nq], last[:, 1 + m.nq :], sensor), strict=True
+            ):
+                target = np.asarray(buffer)
+                np.copyto(target.reshape((n,) + value.shape[1:]), value, casting="same_kind")
 
     def pack(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
         """Rollout's inputs for a (nested) batch: f64 states [n, 1+nq+nv] and controls [n, 1, nctrl]."""
@@ -86,9 +118,9 @@ class _Host:
         return state, control
 
     def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+        """f64 views of the final states [n, 1+nq+nv] and sensordata [n, nsensordata] of the batch,
+        valid until the next call."""
         m = self.model
-        qpos = np.asarray(qpos)
-        batch = qpos.shape[:-1]
         state, control = self.pack(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
         n = state.shape[0]
         if self.pool is not None:
@@ -110,17 +142,10 @@ class _Host:
             out_state, out_sensor = rollout.rollout(
                 m, self.datas[0], state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
             )
-        last = out_state[:, -1]
-        dtype = qpos.dtype
-        return (
-            np.reshape(last[:, 0], batch).astype(np.asarray(time).dtype),
-            np.reshape(last[:, 1 : 1 + m.nq], batch + (m.nq,)).astype(dtype),
-            np.reshape(last[:, 1 + m.nq :], batch + (m.nv,)).astype(dtype),
-            np.reshape(out_sensor[:, -1], batch + (m.nsensordata,)).astype(dtype),
-        )
+        return out_state[:, -1], out_sensor[:, -1]
 
     def _outputs(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        # Reused across calls of one batch size: the results are copied out (astype) before returning.
+        # Reused across calls of one batch size: the results are copied out before the call returns.
         if self._out is None or self._out[0].shape[0] != n:
             m = self.model
             self._out = (
@@ -141,11 +166,24 @@ class CPhysics:
     mj_model: mujoco.MjModel
     substeps: int
     host: _Host
+    callback: str = "buffer"  # "buffer" (jax.experimental.buffer_callback) or "pure" (jax.pure_callback)
 
     @classmethod
-    def create(cls, mj_model: mujoco.MjModel, substeps: int, nthread: int | None = None) -> CPhysics:
+    def create(
+        cls, mj_model: mujoco.MjModel, substeps: int, nthread: int | None = None, callback: str | None = None
+    ) -> CPhysics:
+        """``callback`` None: ``"buffer"`` where this JAX has ``buffer_callback``, else ``"pure"``."""
+        if callback is None:
+            callback = "pure" if buffer_callback is None else "buffer"
+        if callback not in ("buffer", "pure"):
+            raise ValueError(f"C backend callback must be 'buffer' or 'pure', got {callback!r}")
+        if callback == "buffer" and buffer_callback is None:
+            raise ValueError(
+                f"callback='buffer' needs jax.experimental.buffer_callback (jax {jax.__version__})"
+            )
         nthread = nthread or os.cpu_count() or 1
-        return cls(mj_model=mj_model, substeps=substeps, host=_Host(mj_model, substeps, nthread))
+        host = _Host(mj_model, substeps, nthread)
+        return cls(mj_model=mj_model, substeps=substeps, host=host, callback=callback)
 
     def init(self, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat) -> CState:
         f = jnp.asarray(qpos).dtype if jnp.issubdtype(jnp.asarray(qpos).dtype, jnp.floating) else jnp.float32
@@ -169,19 +207,13 @@ class CPhysics:
             jax.ShapeDtypeStruct(state.qvel.shape, state.qvel.dtype),
             jax.ShapeDtypeStruct(state.sensordata.shape, state.sensordata.dtype),
         )
+        args = (state.time, state.qpos, state.qvel, ctrl, eq_active, state.mocap_pos, state.mocap_quat)
         with jax.named_scope("physics/c_rollout"):
-            time, qpos, qvel, sensordata = jax.pure_callback(
-                self.host,
-                shapes,
-                state.time,
-                state.qpos,
-                state.qvel,
-                ctrl,
-                eq_active,
-                state.mocap_pos,
-                state.mocap_quat,
-                vmap_method="broadcast_all",
-            )
+            if self.callback == "buffer":
+                call = buffer_callback(self.host.into, shapes, vmap_method="broadcast_all")
+            else:
+                call = functools.partial(jax.pure_callback, self.host, shapes, vmap_method="broadcast_all")
+            time, qpos, qvel, sensordata = call(*args)
         return state.replace(
             time=time, qpos=qpos, qvel=qvel, ctrl=ctrl, eq_active=eq_active, sensordata=sensordata
         )
