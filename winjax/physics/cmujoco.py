@@ -93,8 +93,10 @@ class _Host:
             for buffer, value in zip(
                 out, (last[:, 0], last[:, 1 : 1 + m.nq], last[:, 1 + m.nq :], sensor), strict=True
             ):
-                target = np.asarray(buffer)
-                np.copyto(target.reshape((n,) + value.shape[1:]), value, casting="same_kind")
+                # Setting .shape never copies (it raises instead), so the write lands in XLA's buffer.
+                target = np.asarray(buffer).view()
+                target.shape = (n,) + value.shape[1:]
+                np.copyto(target, value, casting="same_kind")
 
     def pack(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
         """Rollout's inputs for a (nested) batch: f64 states [n, 1+nq+nv] and controls [n, 1, nctrl]."""
