@@ -97,33 +97,32 @@ def _at_least(name: str, value, low):
     return value
 
 
+def _distinct_ints(flag: str, text: str, p, valid, what: str, noun: str, runs_demos: bool) -> tuple[int, ...]:
+    """A comma-separated flag value as distinct ints, each ``valid`` (else "is not ``what``"); refused
+    where the preset runs no demonstrations (``runs_demos`` false)."""
+    out = []
+    for part in (x.strip() for x in text.split(",") if x.strip()):
+        if not part.isdigit() or not valid(int(part)):
+            raise ValueError(f"--{flag}: {part!r} is not {what}")
+        out.append(int(part))
+    if not out or len(set(out)) != len(out):
+        raise ValueError(f"--{flag} must name distinct {noun}, got {text!r}")
+    if not runs_demos:
+        raise ValueError(f"--{flag}: preset {p.name!r} runs no demonstrations")
+    return tuple(out)
+
+
 def _demo_indices(text: str, p) -> tuple[int, ...]:
     from winjax.demos.bundled import bundled_paths
 
     count = len(bundled_paths(verify=False))
-    out = []
-    for part in (x.strip() for x in text.split(",") if x.strip()):
-        if not part.isdigit() or int(part) >= count:
-            raise ValueError(f"--demos: {part!r} is not a bundled demonstration index (0..{count - 1})")
-        out.append(int(part))
-    if not out or len(set(out)) != len(out):
-        raise ValueError(f"--demos must name distinct indices, got {text!r}")
-    if not p.n_values:
-        raise ValueError(f"--demos: preset {p.name!r} runs no demonstrations")
-    return tuple(out)
+    what = f"a bundled demonstration index (0..{count - 1})"
+    return _distinct_ints("demos", text, p, lambda i: i < count, what, "indices", bool(p.n_values))
 
 
 def _n_values(text: str, p) -> tuple[int, ...]:
-    out = []
-    for part in (x.strip() for x in text.split(",") if x.strip()):
-        if not part.isdigit() or int(part) < 1:
-            raise ValueError(f"--n-values: {part!r} is not a whole number of updates >= 1")
-        out.append(int(part))
-    if not out or len(set(out)) != len(out):
-        raise ValueError(f"--n-values must name distinct values, got {text!r}")
-    if not p.demos:
-        raise ValueError(f"--n-values: preset {p.name!r} runs no demonstrations")
-    return tuple(out)
+    what = "a whole number of updates >= 1"
+    return _distinct_ints("n-values", text, p, lambda n: n >= 1, what, "values", bool(p.demos))
 
 
 def resolve(args):
