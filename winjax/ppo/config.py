@@ -48,9 +48,9 @@ class PPOConfig:
         demo_strategy: which demonstration strategies run: a name of `winjax.ppo.demo.STRATEGIES`, several
             joined by ``+`` (``"recompute+dapg"``) or a tuple of names. At most one *slot* strategy
             (``paper``, ``recompute``, or ``switch``: either, per run: how demo rows in the batch get
-            log p, advantages and targets; without one the slot keeps agent rows); any of the *added* ones (``dapg``, ``sil``: loss
-            terms on the demo rows; ``reset``: episodes started from demo states). See
-            `demo_strategies` and `winjax.ppo.demo`.
+            log p, advantages and targets; without one the slot keeps agent rows); any of the *added*
+            ones (``dapg``, ``sil``: loss terms on the demo rows; ``reset``: episodes started from
+            demo states). See `demo_strategies` and `winjax.ppo.demo`.
         bc_steps: behaviour-cloning warm start: Adam steps on ``-mean log π(a|s)`` over the run's demo
             before the first update (0: none). Runs only when ``hp.demo_updates > 0``.
         critic_steps: critic warm start: Adam steps regressing V(s) on the demo's discounted

@@ -28,8 +28,8 @@ Every strategy acts only while ``update_idx < hp.demo_updates`` (N) and every nu
 from `HParams`: one compiled program serves every N, and with N = 0 a run is M1's bit for bit. Every
 strategy can also be switched off by its weights, so one program compiled for the union of several
 compositions (`union_strategy`) runs each of them (`hparams_for`): strategies side by side in one
-program, as seeds, demos and N are. The
-optional warm starts (``PPOConfig.bc_steps``, ``critic_steps``) run in `PPO.init` when N > 0.
+program, as seeds, demos and N are. The optional warm starts (``PPOConfig.bc_steps``,
+``critic_steps``) run in `PPO.init` when N > 0.
 """
 
 from __future__ import annotations
