@@ -69,16 +69,14 @@ class _Host:
     def __call__(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
         """``pure_callback``'s form: returns new (time, qpos, qvel, sensordata) arrays."""
         time, qpos = np.asarray(time), np.asarray(qpos)
-        batch, m = qpos.shape[:-1], self.model
+        batch = qpos.shape[:-1]
         # XLA:CPU may run two callbacks of one program at once (independent ops run concurrently); the
         # rollout pool and the MjData are not reentrant, and sharing them unguarded was seen to hang.
         with self.lock:
-            last, sensor = self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
-            return (
-                np.reshape(last[:, 0], batch).astype(time.dtype),
-                np.reshape(last[:, 1 : 1 + m.nq], batch + (m.nq,)).astype(qpos.dtype),
-                np.reshape(last[:, 1 + m.nq :], batch + (m.nv,)).astype(qpos.dtype),
-                np.reshape(sensor, batch + (m.nsensordata,)).astype(qpos.dtype),
+            parts = self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+            dtypes = (time.dtype, qpos.dtype, qpos.dtype, qpos.dtype)
+            return tuple(
+                np.reshape(v, batch + v.shape[1:]).astype(d) for v, d in zip(parts, dtypes, strict=True)
             )
 
     def into(self, ctx, out, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
@@ -86,16 +84,12 @@ class _Host:
         its output buffers ``out`` = (time, qpos, qvel, sensordata)."""
         del ctx
         args = [np.asarray(a) for a in (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)]
-        m = self.model
         with self.lock:
-            last, sensor = self._rollout(*args)
-            n = last.shape[0]
-            for buffer, value in zip(
-                out, (last[:, 0], last[:, 1 : 1 + m.nq], last[:, 1 + m.nq :], sensor), strict=True
-            ):
+            parts = self._rollout(*args)
+            for buffer, value in zip(out, parts, strict=True):
                 # Setting .shape never copies (it raises instead), so the write lands in XLA's buffer.
                 target = np.asarray(buffer).view()
-                target.shape = (n,) + value.shape[1:]
+                target.shape = value.shape
                 np.copyto(target, value, casting="same_kind")
 
     def pack(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
@@ -120,8 +114,8 @@ class _Host:
         return state, control
 
     def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
-        """f64 views of the final states [n, 1+nq+nv] and sensordata [n, nsensordata] of the batch,
-        valid until the next call."""
+        """f64 views of the batch's final time [n], qpos [n, nq], qvel [n, nv] and sensordata
+        [n, nsensordata], valid until the next call."""
         m = self.model
         state, control = self.pack(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
         n = state.shape[0]
@@ -144,7 +138,8 @@ class _Host:
             out_state, out_sensor = rollout.rollout(
                 m, self.datas[0], state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
             )
-        return out_state[:, -1], out_sensor[:, -1]
+        last = out_state[:, -1]
+        return last[:, 0], last[:, 1 : 1 + m.nq], last[:, 1 + m.nq :], out_sensor[:, -1]
 
     def _outputs(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         # Reused across calls of one batch size: the results are copied out before the call returns.
