@@ -107,6 +107,57 @@ def bench_bare_mjx(env, batch: int, steps: int, reps: int) -> dict:
     return {"compile_s": compile_s, "run_s": run_s, "physics_steps_per_s": n / run_s}
 
 
+# What a control step's physics reads from the state it starts at (the rest MJX derives from them).
+_REPLAY_FIELDS = ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat", "qacc_warmstart", "time")
+
+
+def bench_bare_mjx_replay(env, batch: int, steps: int, reps: int) -> dict:
+    """Bare ``mjx.step`` on winjax's own workload: the exact states and servo targets one winjax run
+    (random actions, auto-resets) stepped, replayed one control step at a time.
+
+    The keyframe baseline (``bench_bare_mjx``) steps an idle arm at its start, whose solver converges
+    in fewer iterations than a moving arm in contact; against this one, what remains is the task's
+    own work (actions, rewards, collision geometry, observation, auto-reset).
+    """
+    from mujoco import mjx
+
+    from winjax.env.core import control_target
+
+    phys = env.physics
+    model = phys.model
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+
+    @jax.jit
+    def record(state, key):
+        def body(s, k):
+            a = jax.random.uniform(k, (batch, 7), minval=-1.0, maxval=1.0)
+            d = s.physics.replace(ctrl=jax.vmap(control_target, in_axes=(None, 0, 0))(env, s.physics, a))
+            return jax.vmap(env.step)(s, a), {f: getattr(d, f) for f in _REPLAY_FIELDS}
+
+        return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
+
+    # The same key as bench_winjax's timed call: the same actions, so the same states.
+    recorded = jax.block_until_ready(record(state, jax.random.key(1)))
+    del record
+
+    @jax.jit
+    def run(d, recorded):
+        def control_step(d, start):
+            d = d.replace(**start)
+            return jax.lax.scan(
+                lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(model, d), None),
+                d,
+                None,
+                length=phys.substeps,
+            )[0], None
+
+        return jax.lax.scan(control_step, d, recorded)[0]
+
+    compile_s, run_s = time_fn(run, state.physics, recorded, reps=reps)
+    n = batch * steps * phys.substeps
+    return {"compile_s": compile_s, "run_s": run_s, "physics_steps_per_s": n / run_s}
+
+
 def bench_bare_rollout(env, batch: int, steps: int, reps: int, per_control_step: bool) -> dict:
     import mujoco
     from mujoco import rollout
@@ -206,6 +257,10 @@ def main(argv=None):
                 row["overhead"] = (
                     row["bare_mjx"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
                 )
+                row["bare_mjx_replay"] = bench_bare_mjx_replay(env, batch, args.steps, args.reps)
+                row["overhead_vs_replay"] = (
+                    row["bare_mjx_replay"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
+                )
             else:
                 if env.physics.callback != "pure":
                     # The same step through jax.pure_callback, side by side: what the thinner call saves.
@@ -225,7 +280,12 @@ def main(argv=None):
         w = row["winjax"]
         extra = ""
         if "overhead" in row:
-            extra = f"  bare mjx.step {row['bare_mjx']['physics_steps_per_s']:12,.0f} phys/s  overhead {100 * row['overhead']:+.1f}%"
+            extra = (
+                f"  bare mjx.step {row['bare_mjx']['physics_steps_per_s']:12,.0f} phys/s  "
+                f"overhead {100 * row['overhead']:+.1f}%  same-workload replay "
+                f"{row['bare_mjx_replay']['physics_steps_per_s']:12,.0f} phys/s  "
+                f"overhead {100 * row['overhead_vs_replay']:+.1f}%"
+            )
         if "vs_bare_one_call" in row:
             extra = (
                 f"  bare rollout {row['bare_rollout_one_call']['physics_steps_per_s']:10,.0f} phys/s "

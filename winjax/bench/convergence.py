@@ -99,7 +99,8 @@ class ConvergencePreset:
         solo: also train one agent (``solo_setting``) alone, for the single-agent time to threshold.
         solo_ppo: the solo agent's learner (None: ``ppo``); a lone agent leaves a GPU idle at the
             group's batch, so it gets a wider one.
-        brax: run brax's PPO on the same env, same batch shape, for ``brax_budget_updates`` updates.
+        brax: run brax's PPO on the same env with the lone agent's learner (``solo_ppo`` or ``ppo``), for
+            ``brax_budget_updates`` updates.
         pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
         strategies: demo strategies compared, all in one compiled program (`union_strategy`); M1's
@@ -670,6 +671,9 @@ class _StopBrax(Exception):
 def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     """brax's PPO on `BraxWindowEnv(env)`: same envs, unroll, minibatches, epochs and learning rate.
 
+    brax trains one agent, so it gets the lone winjax agent's learner (``solo_ppo``, which on a GPU
+    steps 8x a group agent's envs) where the preset has one, and is compared with that agent.
+
     brax evaluates on its own random start states (``num_eval_envs`` of them) with the deterministic
     policy; its success rate is ``eval/episode_installed`` (the installation flag summed over each eval
     episode, which ends at installation). It is stopped at the same criterion as winjax.
@@ -680,7 +684,7 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     from winjax.env.brax_adapter import BraxWindowEnv, brax_ppo_settings, install_brax_jax_shim
 
     install_brax_jax_shim()
-    c, cfg, hp = p.criteria, p.ppo, p.hp
+    c, cfg, hp = p.criteria, p.solo_ppo or p.ppo, p.hp
     updates = p.brax_budget_updates or p.budget_updates
     per_update = cfg.env_steps_per_update
     evals, streak = [], [0]
@@ -717,7 +721,9 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     total = time.perf_counter() - t0
     i = stats.first_sustained([e["success_rate"] for e in evals], c.success_rate, c.patience)
     out = {
-        "config": "brax.training.agents.ppo.train, same num_envs/unroll/minibatches/epochs/lr/gamma/lambda",
+        "config": "brax.training.agents.ppo.train, same num_envs/unroll/minibatches/epochs/lr/gamma/lambda "
+        "as the lone winjax agent",
+        "ppo": dataclasses.asdict(cfg),
         "evals": evals,
         "total_s": total,
         "stopped_at_threshold": stopped,

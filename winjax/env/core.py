@@ -297,6 +297,15 @@ def reset(env: Env, key: jax.Array) -> EnvState:
     return state_at(env, draw_start(env, key_start), key_next)
 
 
+def control_target(env: Env, phys, action: jax.Array) -> jax.Array:
+    """The servo targets a control step applies: the current ones moved by ``action`` (clipped to
+    [-1, 1], NaN read as 0) in units of ``max_delta``, then clipped to the joint limits."""
+    c = env.consts
+    action = jnp.clip(jnp.nan_to_num(_f32(action)), -1.0, 1.0)
+    lim = _f32(c.joint_limits)
+    return jnp.clip(phys.ctrl + action * _f32(c.max_delta), -lim, lim)
+
+
 def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
     """One control step (``substeps`` physics steps) without auto-reset.
 
@@ -304,11 +313,9 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
       action: f32[7] in [-1, 1]: the change of each joint target in units of its per-step maximum
         (the joint's speed limit times the control period times ``action_scale``).
     """
-    cfg, c, ids = env.config, env.consts, env.scene.ids
+    cfg, ids = env.config, env.scene.ids
     phys = state.physics
-    action = jnp.clip(jnp.nan_to_num(_f32(action)), -1.0, 1.0)
-    lim = _f32(c.joint_limits)
-    ctrl = jnp.clip(phys.ctrl + action * _f32(c.max_delta), -lim, lim)
+    ctrl = control_target(env, phys, action)
     grasped = state.task.grasped
     with jax.named_scope("env/physics"):
         new = env.physics.step(phys, ctrl, phys.eq_active)
