@@ -3,8 +3,9 @@
 Two workloads, each stepped through winjax's own `reset`/`step` on every backend:
   * the scripted plan (one env, fixed start): pickup and installation steps, rewards, and the largest
     joint and window-position gaps along the way;
-  * the scripted plan plus Gaussian action noise on a batch of random starts (auto-reset on): the
-    counts of pickups, collisions and episode ends, which differ if contacts or constraints do; on MJX
+  * the scripted plan plus Gaussian action noise on a batch of random starts, each env following the
+    plan from its own episode's step, auto-reset on (several episodes an env): the counts of pickups,
+    collisions and episode ends, which differ if contacts or constraints do; on MJX
     Warp also the most constraint rows any world used (`nefc`) against the room set aside (`njmax`).
 
 MJX Warp runs on a CPU too (warp-lang's CPU device; slowly): put warp-lang and mujoco-warp on the path.
@@ -29,7 +30,14 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--envs", type=int, default=32, help="batch of the noisy workload")
     ap.add_argument("--noise", type=float, default=0.3, help="action noise std (action units)")
+    ap.add_argument("--horizon", type=int, default=600, help="control steps of the noisy workload")
     ap.add_argument("--backends", default="c,jax,warp", help="comma-separated: c, jax, warp")
+    ap.add_argument(
+        "--jax-max-geom-pairs",
+        type=int,
+        default=None,
+        help="MJX JAX's narrow-phase pairs per geom-type group (SceneConfig.mjx_max_geom_pairs; -1: all)",
+    )
     ap.add_argument("--out", default=None, help="JSON path (default: none)")
     args = ap.parse_args(argv)
 
@@ -43,6 +51,7 @@ def main(argv=None) -> int:
     from winjax.bench.provenance import device_name, versions
     from winjax.env import EnvConfig, make_env, step
     from winjax.env.scripted import joint_waypoints, waypoint_actions
+    from winjax.scene import SceneConfig
 
     names = [b.strip() for b in args.backends.split(",") if b.strip()]
     if "warp" in names and importlib.util.find_spec("mujoco_warp") is None:
@@ -57,6 +66,8 @@ def main(argv=None) -> int:
     def config(name, batch, **kw):
         if name == "c":
             return EnvConfig(backend="c", **kw)
+        if name == "jax" and args.jax_max_geom_pairs is not None:
+            kw["scene"] = SceneConfig(mjx_max_geom_pairs=args.jax_max_geom_pairs)
         return warp_sized_for(EnvConfig(backend="mjx", mjx_impl=name, **kw), batch)
 
     c_env = make_env(EnvConfig(backend="c", **fixed))
@@ -65,9 +76,10 @@ def main(argv=None) -> int:
             c_env.scene, c_env.scene.config.start_qpos, joint_waypoints(c_env.scene), c_env.consts.max_delta
         )
     )
-    noisy = plan[:, None, :] + args.noise * jax.random.normal(
-        jax.random.key(1), (plan.shape[0], args.envs, 7)
-    )
+    # Each env follows the plan from its own episode's step (an episode restarts it), plus noise.
+    max_steps = 200
+    plan_by_step = jnp.zeros((max_steps, 7)).at[: min(len(plan), max_steps)].set(plan[:max_steps])
+    noise = args.noise * jax.random.normal(jax.random.key(1), (args.horizon, args.envs, 7))
 
     def scripted(env):
         def body(s, a):
@@ -77,15 +89,15 @@ def main(argv=None) -> int:
         return jax.jit(lambda s, a: jax.lax.scan(body, s, a)[1])
 
     def batch(env, warp):
-        def run(keys, acts):
+        def run(keys, noise):
             st = jax.vmap(env.reset)(keys)
 
-            def body(s, a):
-                s = jax.vmap(lambda s, a: step(env, s, a))(s, a)
+            def body(s, n):
+                s = jax.vmap(env.step)(s, plan_by_step[s.step] + n)  # auto-resetting
                 rows = s.physics._impl.nefc if warp else jnp.zeros((args.envs,), jnp.int32)
                 return s, (s.done, s.task.grasped, s.task.collided, s.reward, rows)
 
-            return jax.lax.scan(body, st, acts)[1]
+            return jax.lax.scan(body, st, noise)[1]
 
         return jax.jit(run)
 
@@ -94,9 +106,9 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         env = c_env if name == "c" else make_env(config(name, 1, **fixed))
         q, r, d, g = map(np.asarray, scripted(env)(env.reset(jax.random.key(0)), plan))
-        benv = make_env(config(name, args.envs, observation="rich", max_steps=200))
+        benv = make_env(config(name, args.envs, observation="rich", max_steps=max_steps))
         bd, bg, bc, br, nefc = map(
-            np.asarray, batch(benv, name == "warp")(jax.random.split(jax.random.key(0), args.envs), noisy)
+            np.asarray, batch(benv, name == "warp")(jax.random.split(jax.random.key(0), args.envs), noise)
         )
         row = dict(
             seconds=time.perf_counter() - t0,
@@ -105,6 +117,7 @@ def main(argv=None) -> int:
             return_=float(r.sum()),
             noisy=dict(
                 episode_ends=int(bd.sum()),
+                installations=int((br > 1.5).sum()),  # the +2 (no shaping here)
                 grasped_steps=int(bg.sum()),
                 collided_steps=int(bc.sum()),
                 mean_return_per_env=float(br.sum() / args.envs),
