@@ -239,6 +239,13 @@ def main(argv=None):
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--contacts-per-env", type=int, default=24, help="MJX Warp contact buffer per env")
     p.add_argument("--no-bare", action="store_true", help="skip the bare mjx.step / rollout comparison")
+    p.add_argument(
+        "--mjx-baselines",
+        nargs="+",
+        choices=("idle", "replay"),
+        default=["idle", "replay"],
+        help="bare mjx.step from the idle keyframe and/or on winjax's replayed workload",
+    )
     p.add_argument("--xla-default", action="store_true", help="keep XLA's default CPU fusion emitters")
     p.add_argument("--out", default=None, help="JSON results path")
     args = p.parse_args(argv)
@@ -253,14 +260,13 @@ def main(argv=None):
         row = {"batch": batch, "winjax": bench_winjax(env, batch, args.steps, args.reps)}
         if not args.no_bare:
             if args.backend == "mjx":
-                row["bare_mjx"] = bench_bare_mjx(env, batch, args.steps, args.reps)
-                row["overhead"] = (
-                    row["bare_mjx"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
-                )
-                row["bare_mjx_replay"] = bench_bare_mjx_replay(env, batch, args.steps, args.reps)
-                row["overhead_vs_replay"] = (
-                    row["bare_mjx_replay"]["physics_steps_per_s"] / row["winjax"]["physics_steps_per_s"] - 1
-                )
+                rate = row["winjax"]["physics_steps_per_s"]
+                if "idle" in args.mjx_baselines:
+                    row["bare_mjx"] = bench_bare_mjx(env, batch, args.steps, args.reps)
+                    row["overhead"] = row["bare_mjx"]["physics_steps_per_s"] / rate - 1
+                if "replay" in args.mjx_baselines:
+                    row["bare_mjx_replay"] = bench_bare_mjx_replay(env, batch, args.steps, args.reps)
+                    row["overhead_vs_replay"] = row["bare_mjx_replay"]["physics_steps_per_s"] / rate - 1
             else:
                 if env.physics.callback != "pure":
                     # The same step through jax.pure_callback, side by side: what the thinner call saves.
@@ -280,10 +286,13 @@ def main(argv=None):
         w = row["winjax"]
         extra = ""
         if "overhead" in row:
-            extra = (
+            extra += (
                 f"  bare mjx.step {row['bare_mjx']['physics_steps_per_s']:12,.0f} phys/s  "
-                f"overhead {100 * row['overhead']:+.1f}%  same-workload replay "
-                f"{row['bare_mjx_replay']['physics_steps_per_s']:12,.0f} phys/s  "
+                f"overhead {100 * row['overhead']:+.1f}%"
+            )
+        if "overhead_vs_replay" in row:
+            extra += (
+                f"  same-workload replay {row['bare_mjx_replay']['physics_steps_per_s']:12,.0f} phys/s  "
                 f"overhead {100 * row['overhead_vs_replay']:+.1f}%"
             )
         if "vs_bare_one_call" in row:
