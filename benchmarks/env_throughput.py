@@ -111,21 +111,13 @@ def bench_bare_mjx(env, batch: int, steps: int, reps: int) -> dict:
 _REPLAY_FIELDS = ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat", "qacc_warmstart", "time")
 
 
-def bench_bare_mjx_replay(env, batch: int, steps: int, reps: int) -> dict:
-    """Bare ``mjx.step`` on winjax's own workload: the exact states and servo targets one winjax run
-    (random actions, auto-resets) stepped, replayed one control step at a time.
-
-    The keyframe baseline (``bench_bare_mjx``) steps an idle arm at its start, whose solver converges
-    in fewer iterations than a moving arm in contact; against this one, what remains is the task's
-    own work (actions, rewards, collision geometry, observation, auto-reset).
-    """
-    from mujoco import mjx
-
+def record_workload(env, state, key, steps: int) -> dict:
+    """What each of ``steps`` winjax control steps (uniform random actions from ``key``, as
+    ``bench_winjax`` draws them) started from: the `_REPLAY_FIELDS` with that step's servo targets,
+    each [steps, batch, ...]."""
     from winjax.env.core import control_target
 
-    phys = env.physics
-    model = phys.model
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+    batch = state.obs.shape[0]
 
     @jax.jit
     def record(state, key):
@@ -136,25 +128,45 @@ def bench_bare_mjx_replay(env, batch: int, steps: int, reps: int) -> dict:
 
         return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
 
-    # The same key as bench_winjax's timed call: the same actions, so the same states.
-    recorded = jax.block_until_ready(record(state, jax.random.key(1)))
-    del record
+    return jax.block_until_ready(record(state, key))
+
+
+def replay_fn(env, keep_qpos: bool = False):
+    """A jitted ``(physics, recorded) -> final physics`` stepping bare ``mjx.step`` from each recorded
+    control step's start (``keep_qpos``: also every step's resulting ``qpos``, [steps, batch, nq])."""
+    from mujoco import mjx
+
+    model, substeps = env.physics.model, env.physics.substeps
+
+    def control_step(d, start):
+        d = d.replace(**start)
+        d = jax.lax.scan(
+            lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(model, d), None), d, None, length=substeps
+        )[0]
+        return d, d.qpos if keep_qpos else None
 
     @jax.jit
     def run(d, recorded):
-        def control_step(d, start):
-            d = d.replace(**start)
-            return jax.lax.scan(
-                lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(model, d), None),
-                d,
-                None,
-                length=phys.substeps,
-            )[0], None
+        d, qpos = jax.lax.scan(control_step, d, recorded)
+        return (d, qpos) if keep_qpos else d
 
-        return jax.lax.scan(control_step, d, recorded)[0]
+    return run
 
-    compile_s, run_s = time_fn(run, state.physics, recorded, reps=reps)
-    n = batch * steps * phys.substeps
+
+def bench_bare_mjx_replay(env, batch: int, steps: int, reps: int) -> dict:
+    """Bare ``mjx.step`` on winjax's own workload: the exact states and servo targets one winjax run
+    (random actions, auto-resets) stepped, replayed one control step at a time.
+
+    The keyframe baseline (``bench_bare_mjx``) steps an idle arm at its start, whose solver converges
+    in fewer iterations than a moving arm in contact; against this one, what remains is the task's
+    own work (actions, rewards, collision geometry, observation, auto-reset). The replay reproduces
+    winjax's physics exactly (``tests/test_bench_env_throughput.py``).
+    """
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+    # The same key as bench_winjax's timed call: the same actions, so the same states.
+    recorded = record_workload(env, state, jax.random.key(1), steps)
+    compile_s, run_s = time_fn(replay_fn(env), state.physics, recorded, reps=reps)
+    n = batch * steps * env.physics.substeps
     return {"compile_s": compile_s, "run_s": run_s, "physics_steps_per_s": n / run_s}
 
 

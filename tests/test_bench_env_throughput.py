@@ -1,0 +1,30 @@
+"""The replayed bare-MJX baseline of env_throughput.py does winjax's own physics work, exactly."""
+
+import os
+import sys
+
+import jax
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+
+import env_throughput  # noqa: E402
+
+from winjax.env import EnvConfig, make_env  # noqa: E402
+
+
+def test_replay_reproduces_winjax_states():
+    # Short episodes, so auto-resets come between some recorded steps.
+    env = make_env(EnvConfig(backend="mjx", mjx_impl="jax", max_steps=6))
+    batch, steps = 3, 16
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+    recorded = env_throughput.record_workload(env, state, jax.random.key(1), steps)
+    assert recorded["qpos"].shape == (steps, batch, env.scene.mj_model.nq)
+    _, qpos = env_throughput.replay_fn(env, keep_qpos=True)(state.physics, recorded)
+    after, start_next = np.asarray(qpos)[:-1], np.asarray(recorded["qpos"])[1:]
+    gap = np.abs(after - start_next).max(-1)  # [steps - 1, batch]
+    reset = np.asarray(recorded["time"])[1:] == 0  # a fresh start's clock is 0
+    assert reset.any() and (~reset).any()
+    # Where no reset came between, each replayed step ends where winjax's next step starts from.
+    np.testing.assert_array_equal(gap[~reset], 0.0)
+    assert gap[reset].max() > 1e-3  # and the check can tell a different state apart
