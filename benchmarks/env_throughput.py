@@ -66,19 +66,33 @@ def time_fn(fn, *args, reps: int):
     return compile_s, best
 
 
+# Every timed run starts from the same batch and draws the same actions, so the replayed baseline
+# steps exactly the states winjax's timed run stepped.
+def start_batch(env, batch: int):
+    """The batch of fresh starts every benchmark here begins from (keys from ``key(0)``)."""
+    return jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+
+
+ACTIONS_KEY = 1  # the key of the timed runs' actions
+
+
+def random_actions(key, batch: int):
+    """One control step's actions for the batch: uniform in [-1, 1]."""
+    return jax.random.uniform(key, (batch, 7), minval=-1.0, maxval=1.0)
+
+
 def bench_winjax(env, batch: int, steps: int, reps: int) -> dict:
-    keys = jax.random.split(jax.random.key(0), batch)
-    state = jax.jit(jax.vmap(env.reset))(keys)
+    state = start_batch(env, batch)
 
     @jax.jit
     def run(state, key):
         def body(s, k):
-            a = jax.random.uniform(k, (batch, 7), minval=-1.0, maxval=1.0)
+            a = random_actions(k, batch)
             return jax.vmap(env.step)(s, a), None
 
         return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
 
-    compile_s, run_s = time_fn(run, state, jax.random.key(1), reps=reps)
+    compile_s, run_s = time_fn(run, state, jax.random.key(ACTIONS_KEY), reps=reps)
     n = batch * steps
     return {
         "compile_s": compile_s,
@@ -92,7 +106,7 @@ def bench_bare_mjx(env, batch: int, steps: int, reps: int) -> dict:
     from mujoco import mjx
 
     phys = env.physics
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch)).physics
+    state = start_batch(env, batch).physics
     model = phys.model
 
     @jax.jit
@@ -112,9 +126,9 @@ _REPLAY_FIELDS = ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat"
 
 
 def record_workload(env, state, key, steps: int) -> dict:
-    """What each of ``steps`` winjax control steps (uniform random actions from ``key``, as
-    ``bench_winjax`` draws them) started from: the `_REPLAY_FIELDS` with that step's servo targets,
-    each [steps, batch, ...]."""
+    """What each of ``steps`` winjax control steps (`random_actions` from ``key``, as ``bench_winjax``
+    draws them) started from: the `_REPLAY_FIELDS` with that step's servo targets, each
+    [steps, batch, ...]."""
     from winjax.env.core import control_target
 
     batch = state.obs.shape[0]
@@ -122,7 +136,7 @@ def record_workload(env, state, key, steps: int) -> dict:
     @jax.jit
     def record(state, key):
         def body(s, k):
-            a = jax.random.uniform(k, (batch, 7), minval=-1.0, maxval=1.0)
+            a = random_actions(k, batch)
             d = s.physics.replace(ctrl=jax.vmap(control_target, in_axes=(None, 0, 0))(env, s.physics, a))
             return jax.vmap(env.step)(s, a), {f: getattr(d, f) for f in _REPLAY_FIELDS}
 
@@ -162,9 +176,8 @@ def bench_bare_mjx_replay(env, batch: int, steps: int, reps: int) -> dict:
     own work (actions, rewards, collision geometry, observation, auto-reset). The replay reproduces
     winjax's physics exactly (``tests/test_bench_env_throughput.py``).
     """
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
-    # The same key as bench_winjax's timed call: the same actions, so the same states.
-    recorded = record_workload(env, state, jax.random.key(1), steps)
+    state = start_batch(env, batch)
+    recorded = record_workload(env, state, jax.random.key(ACTIONS_KEY), steps)
     compile_s, run_s = time_fn(replay_fn(env), state.physics, recorded, reps=reps)
     n = batch * steps * env.physics.substeps
     return {"compile_s": compile_s, "run_s": run_s, "physics_steps_per_s": n / run_s}

@@ -17,8 +17,8 @@ def test_replay_reproduces_winjax_states():
     # Short episodes, so auto-resets come between some recorded steps.
     env = make_env(EnvConfig(backend="mjx", mjx_impl="jax", max_steps=6))
     batch, steps = 3, 16
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
-    recorded = env_throughput.record_workload(env, state, jax.random.key(1), steps)
+    state = env_throughput.start_batch(env, batch)
+    recorded = env_throughput.record_workload(env, state, jax.random.key(env_throughput.ACTIONS_KEY), steps)
     assert recorded["qpos"].shape == (steps, batch, env.scene.mj_model.nq)
     _, qpos = env_throughput.replay_fn(env, keep_qpos=True)(state.physics, recorded)
     after, start_next = np.asarray(qpos)[:-1], np.asarray(recorded["qpos"])[1:]
