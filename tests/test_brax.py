@@ -35,3 +35,24 @@ def test_brax_ppo_runs_on_adapter():
     policy = make_policy(params, deterministic=True)
     action, _ = policy(state.obs[None], jax.random.key(1))
     assert action.shape == (1, 7) and np.isfinite(np.asarray(action)).all()
+
+
+def test_brax_settings_match_winjax_learner():
+    """The peer's network and evaluation follow winjax's learner (a fair comparison): deterministic
+    eval, the same activation, a Gaussian whose std starts at winjax's and whose mean starts near 0."""
+    from winjax.env.brax_adapter import brax_ppo_settings
+    from winjax.ppo import HParams, PPOConfig
+
+    cfg = PPOConfig(num_envs=8, unroll_length=4, num_minibatches=2, policy_hidden=(16, 16))
+    s = brax_ppo_settings(cfg, HParams.create(init_log_std=-0.5))
+    assert s["deterministic_eval"] is True
+    assert s["batch_size"] * s["num_minibatches"] == cfg.num_envs
+    nets = s["network_factory"](21, 7)
+    params = nets.policy_network.init(jax.random.key(0))
+    obs = jax.random.normal(jax.random.key(1), (64, 21))
+    out = nets.policy_network.apply(None, params, obs)
+    mean, std = (np.asarray(a) for a in out)  # brax's Gaussian policy returns (mean, std)
+    np.testing.assert_allclose(std, np.exp(-0.5), rtol=1e-5)
+    assert np.abs(mean).max() < 0.2
+    hidden = params["params"]["MLP_0"]["hidden_0"]["kernel"]
+    assert hidden.shape == (21, 16)

@@ -88,14 +88,24 @@ def install_brax_jax_shim() -> None:
 
 
 def brax_ppo_settings(config, hp) -> dict:
-    """``brax.training.agents.ppo.train`` arguments matching a winjax `PPOConfig` and `HParams`: the same
-    envs, unroll, minibatches (brax's ``batch_size`` is envs per minibatch), epochs, normaliser, learning
-    rate, discount, GAE λ, clip, entropy cost, gradient clip and network widths (one place, so every
-    comparison with brax uses the same mapping)."""
+    """``brax.training.agents.ppo.train`` arguments matching a winjax `PPOConfig` and `HParams`, in one
+    place so every comparison with brax uses the same mapping.
+
+    Matched: envs, unroll, minibatches (brax's ``batch_size`` is envs per minibatch), epochs, observation
+    normaliser, discount, GAE λ, clip, entropy cost, gradient clip, network widths and activation, the
+    action distribution (a Gaussian with a state-independent std starting at ``exp(hp.init_log_std)``, tanh-squashed or not as
+    ``config.policy`` says), orthogonal initialisation with a near-zero initial mean, and evaluation with the deterministic policy (the benchmark's criterion;
+    brax's default evaluates the stochastic one). brax has one Adam for both networks, so it gets the
+    policy's learning rate (winjax's value net has its own, ``hp.value_lr``). A time limit is not a
+    termination in either (brax masks the truncated step out of its GAE; winjax bootstraps from it).
+    """
     import functools
+    import math
 
     from brax.training.agents.ppo import networks as ppo_networks
+    from flax import linen
 
+    ortho = jax.nn.initializers.orthogonal
     return dict(
         num_envs=config.num_envs,
         unroll_length=config.unroll_length,
@@ -109,9 +119,20 @@ def brax_ppo_settings(config, hp) -> dict:
         clipping_epsilon=float(hp.clip_eps),
         entropy_cost=float(hp.ent_coef),
         max_grad_norm=float(hp.max_grad_norm),
+        deterministic_eval=True,
         network_factory=functools.partial(
             ppo_networks.make_ppo_networks,
             policy_hidden_layer_sizes=config.policy_hidden,
             value_hidden_layer_sizes=config.value_hidden,
+            activation=getattr(linen, config.activation),
+            distribution_type="tanh_normal" if config.policy == "tanh" else "normal",
+            noise_std_type="log",
+            init_noise_std=math.exp(float(hp.init_log_std)),
+            policy_network_kernel_init_fn=ortho,
+            policy_network_kernel_init_kwargs={"scale": math.sqrt(2.0)},
+            value_network_kernel_init_fn=ortho,
+            value_network_kernel_init_kwargs={"scale": math.sqrt(2.0)},
+            mean_kernel_init_fn=ortho,
+            mean_kernel_init_kwargs={"scale": 0.01},
         ),
     )
