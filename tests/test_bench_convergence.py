@@ -245,3 +245,20 @@ def test_report_of_a_saved_file_whole_or_partial(quick, tmp_path):
         json.dump({"preset": "cpu-quick"}, f)
     with pytest.raises(ValueError, match="empty.json: no 'device' field"):
         convergence.report_file(str(tmp_path / "empty.json"))
+
+
+def test_peer_ratio_on_synthetic_results():
+    agent = {"setting": "M1", "seed": 3, "times": {"success": {"reached": True, "wall_s_with_compile": 20.0}}}
+    r = {"base_seed": 3, "agents": [agent], "brax": {"time_to_success": {"wall_s_with_compile": 50.0}}}
+    got = convergence.peer_ratio(r, "brax")
+    assert got["ratio"] == pytest.approx(2.5) and not got["lower_bound"] and "M1 seed 3" in got["text"]
+    # The lone agent's time wins over the group's M1 agent where it reached the threshold.
+    r["solo"] = {"time_to_success": {"reached": True, "wall_s_with_compile": 10.0}}
+    assert convergence.peer_ratio(r, "brax")["ratio"] == pytest.approx(5.0)
+    # A peer censored at its budget gives a lower bound; PyBullet's time is its training time.
+    r["pybullet"] = {"time_to_success": None, "wall_s": 900.0}
+    got = convergence.peer_ratio(r, "pybullet")
+    assert got["ratio"] == pytest.approx(90.0) and got["lower_bound"] and "at least" in got["text"]
+    assert convergence.peer_ratio({**r, "brax": {"skipped": "no brax"}}, "brax") is None
+    never = {"setting": "M1", "seed": 3, "times": {"success": {"reached": False}}}
+    assert convergence.peer_ratio({"base_seed": 3, "agents": [never], "brax": r["brax"]}, "brax") is None

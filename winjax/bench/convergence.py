@@ -837,7 +837,46 @@ def report(p: ConvergencePreset, results: dict) -> str:
                 rate = r.get("env_steps_per_s") or math.nan
                 when = r.get("time_to_success") or "never (censored at the budget)"
                 lines.append(f"{peer}: {rate:,.0f} env steps/s, time to success: {when}")
+                ratio = peer_ratio(results, peer)
+                if ratio:
+                    lines.append(f"  {ratio['text']}")
     return "\n".join(lines)
+
+
+def peer_ratio(results: dict, peer: str) -> dict | None:
+    """How much sooner winjax reached success than ``peer`` in wall-clock, from a results dict.
+
+    winjax's time is its lone agent's (``solo``) where there is one, else the base seed's M1 agent's,
+    compile included; brax's includes its compile; PyBullet + SB3's is its training time. A peer that
+    never reached it gives a lower bound (its censored time). None where winjax never reached it.
+    """
+    solo = results.get("solo") or {}
+    mine, who = None, ""
+    if (solo.get("time_to_success") or {}).get("reached"):
+        mine, who = solo["time_to_success"]["wall_s_with_compile"], "lone agent"
+    else:
+        base = results.get("base_seed", 0)
+        for a in results.get("agents", []):
+            t = a["times"].get("success", {})
+            if a["setting"] == "M1" and a["seed"] == base and t.get("reached"):
+                mine, who = t["wall_s_with_compile"], f"M1 seed {base}"
+                break
+    r = results.get(peer) or {}
+    if mine is None or "skipped" in r:
+        return None
+    t = r.get("time_to_success")
+    if t:
+        theirs, bound = t.get("wall_s_with_compile", t.get("wall_s")), False
+    else:
+        theirs, bound = r.get("total_s") or r.get("wall_s"), True
+    if not theirs:
+        return None
+    x = theirs / mine
+    text = (
+        f"winjax ({who}, {mine:.1f}s incl. compile) {'at least ' if bound else ''}{x:.1f}x sooner than "
+        f"{peer} ({theirs:.1f}s{', censored' if bound else ''})"
+    )
+    return {"ratio": x, "lower_bound": bound, "winjax_s": mine, "peer_s": theirs, "text": text}
 
 
 def _json_default(x):
@@ -985,6 +1024,9 @@ def run(
     if peers and p.pybullet_budget_s:
         results["pybullet"] = run_pybullet(p, log)
     results["wall_s_total"] = time.perf_counter() - t0
+    ratios = {k: peer_ratio(results, k) for k in ("brax", "pybullet") if k in results}
+    if any(ratios.values()):
+        results["peer_ratios"] = {k: v for k, v in ratios.items() if v}
     results = _finite(results)
     if out_dir:
         from winjax.bench import plots
