@@ -178,6 +178,8 @@ def test_cli_rejects_bad_values_in_one_line(capsys):
         main(["bench", "convergence", "--preset", "nope"])
     assert main(["bench", "convergence", "--no-solo", "--solo-only"]) == 2
     assert "--no-solo and --solo-only contradict" in capsys.readouterr().err
+    assert main(["bench", "convergence", "--with-brax"]) == 2
+    assert "--with-brax goes with --solo-only" in capsys.readouterr().err
     assert main(["bench", "convergence", "--budget-minutes", "0"]) == 2
     assert capsys.readouterr().err.strip() == "winjax: error: --budget-minutes must be > 0, got 0.0"
 
@@ -228,6 +230,27 @@ def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monk
     assert lines == [
         "solo agent (M1): compile 1.0s, kernel build 0.0s, 5 env steps/s; success after {'reached': False}"
     ]
+
+
+def test_solo_only_with_brax_compares_the_two(tmp_path, monkeypatch):
+    timing = {"setting": "M1", "compile_s": 1.0, "warp_build_s": 0.0, "env_steps_per_s": 5.0}
+    timing["time_to_success"] = {"reached": True, "wall_s_with_compile": 4.0}
+    monkeypatch.setattr(convergence, "run_solo", lambda p, seed, progress, log: timing)
+    seen = {}
+
+    def fake_brax(p, env, log):
+        seen["envs"] = env.config
+        return {"time_to_success": {"wall_s_with_compile": 10.0}, "env_steps_per_s": 2.0}
+
+    monkeypatch.setattr(convergence, "run_brax", fake_brax)
+    lines = []
+    p = convergence.preset("cpu-quick")
+    convergence.run_solo_only(p, str(tmp_path), seed=0, log=lines.append, brax=True)
+    with open(tmp_path / "convergence_cpu-quick_solo_brax.json") as f:
+        saved = json.load(f)
+    assert saved["peer_ratios"]["brax"]["ratio"] == pytest.approx(2.5)
+    assert lines[-1] == "winjax (lone agent, 4.0s incl. compile) 2.5x sooner than brax (10.0s)"
+    assert seen["envs"].backend == p.env.backend
 
 
 def test_report_of_a_saved_file_whole_or_partial(quick, tmp_path):

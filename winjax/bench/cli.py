@@ -73,6 +73,12 @@ def add_parser(sub) -> None:
         help="only the single-agent timing (one M1 agent, compile and kernel build apart), written to "
         "convergence_<preset>_solo.json",
     )
+    c.add_argument(
+        "--with-brax",
+        action="store_true",
+        help="with --solo-only: brax's PPO next, on the lone agent's learner and env, compared with it "
+        "(convergence_<preset>_solo_brax.json)",
+    )
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.add_argument(
         "--merge",
@@ -163,6 +169,8 @@ def resolve(args):
         for name in names:  # raises naming the unknown or clashing part
             check_strategies(dataclasses.replace(p.ppo, demo_strategy=name).demo_strategies)
         changes["strategies"] = names
+    if args.with_brax and not args.solo_only:
+        raise ValueError("--with-brax goes with --solo-only (the full run has brax unless --no-peers)")
     if args.no_solo:
         if args.solo_only:
             raise ValueError("--no-solo and --solo-only contradict each other")
@@ -201,7 +209,7 @@ def cmd_convergence(args) -> int:
     p = resolve(args)
     enable_compilation_cache()
     if args.solo_only:
-        run_solo_only(p, args.out, seed=args.seed, progress=not args.no_progress, log=log)
+        run_solo_only(p, args.out, args.seed, not args.no_progress, log, brax=args.with_brax)
         return 0
     run(p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log)
     return 0

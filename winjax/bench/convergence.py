@@ -1050,19 +1050,39 @@ def _solo_line(s: dict) -> str:
 
 
 def run_solo_only(
-    p: ConvergencePreset, out_dir: str | None, seed: int = 0, progress: bool = True, log=print
+    p: ConvergencePreset,
+    out_dir: str | None,
+    seed: int = 0,
+    progress: bool = True,
+    log=print,
+    brax: bool = False,
 ) -> dict:
-    """Only the preset's single-agent timing, as ``convergence_<preset>_solo.json`` with provenance."""
+    """Only the preset's single-agent timing, as ``convergence_<preset>_solo.json`` with provenance;
+    with ``brax``, brax's PPO on the same learner next, compared with it (``_solo_brax.json``)."""
     results = {
         **_provenance(p, seed),
         "env": dataclasses.asdict(p.env),
         "solo": run_solo(p, seed, progress, log),
     }
+    log(_solo_line(results["solo"]))
+    if brax:
+        from winjax.env import make_env
+
+        lone = p.solo_ppo or p.ppo
+        env = make_env(warp_sized_for(p.env, max(lone.num_envs, p.criteria.eval_episodes)))
+        try:
+            results["brax"] = run_brax(p, env, log)
+        except Exception as e:  # a peer failing must not lose winjax's results
+            results["brax"] = {"skipped": f"{type(e).__name__}: {e}"}
+        ratio = peer_ratio(results, "brax")
+        if ratio:
+            results["peer_ratios"] = {"brax": ratio}
+            log(ratio["text"])
     results = _finite(results)
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-        write_json(os.path.join(out_dir, f"convergence_{p.name}_solo.json"), results)
-    log(_solo_line(results["solo"]))
+        name = f"convergence_{p.name}_solo{'_brax' if brax else ''}.json"
+        write_json(os.path.join(out_dir, name), results)
     return results
 
 
