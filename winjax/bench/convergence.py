@@ -721,8 +721,8 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     total = time.perf_counter() - t0
     i = stats.first_sustained([e["success_rate"] for e in evals], c.success_rate, c.patience)
     out = {
-        "config": "brax.training.agents.ppo.train, same num_envs/unroll/minibatches/epochs/lr/gamma/lambda "
-        "as the lone winjax agent",
+        "config": "brax.training.agents.ppo.train with brax_ppo_settings: the lone winjax agent's envs, "
+        "batch shape, learning rate, discount, GAE, clip, network, initial policy and deterministic evals",
         "ppo": dataclasses.asdict(cfg),
         "evals": evals,
         "total_s": total,
