@@ -209,7 +209,8 @@ def cmd_convergence(args) -> int:
     p = resolve(args)
     enable_compilation_cache()
     if args.solo_only:
-        run_solo_only(p, args.out, args.seed, not args.no_progress, log, brax=args.with_brax)
+        progress = not args.no_progress
+        run_solo_only(p, args.out, seed=args.seed, progress=progress, log=log, brax=args.with_brax)
         return 0
     run(p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log)
     return 0

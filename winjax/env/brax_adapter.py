@@ -91,19 +91,22 @@ def brax_ppo_settings(config, hp) -> dict:
     """``brax.training.agents.ppo.train`` arguments matching a winjax `PPOConfig` and `HParams`, in one
     place so every comparison with brax uses the same mapping.
 
-    Matched: envs, unroll, minibatches (brax's ``batch_size`` is envs per minibatch), epochs, observation
-    normaliser, discount, GAE λ, clip, entropy cost, gradient clip, network widths and activation, the
-    action distribution (a Gaussian with a state-independent std starting at ``exp(hp.init_log_std)``, tanh-squashed or not as
-    ``config.policy`` says), orthogonal initialisation with a near-zero initial mean, and evaluation with the deterministic policy (the benchmark's criterion;
-    brax's default evaluates the stochastic one). brax has one Adam for both networks, so it gets the
-    policy's learning rate (winjax's value net has its own, ``hp.value_lr``). A time limit is not a
-    termination in either (brax masks the truncated step out of its GAE; winjax bootstraps from it).
+    Matched: envs, unroll, minibatches (brax's ``batch_size`` is envs per minibatch), epochs,
+    observation normaliser, discount, GAE λ, clip, entropy cost, gradient clip, network widths and
+    activation, the action distribution (a Gaussian with a state-independent std starting at
+    ``exp(hp.init_log_std)``, tanh-squashed or not as ``config.policy`` says), winjax's orthogonal
+    initialisation with its near-zero initial mean, and evaluation with the deterministic policy (the
+    benchmark's criterion; brax's default evaluates the stochastic one). brax has one Adam for both
+    networks, so it gets the policy's learning rate (winjax's value net has its own, ``hp.value_lr``),
+    and its value output layer shares the hidden layers' init scale. A time limit is not a termination
+    in either (brax masks the truncated step out of its GAE; winjax bootstraps from it).
     """
     import functools
     import math
 
     from brax.training.agents.ppo import networks as ppo_networks
-    from flax import linen
+
+    from winjax.ppo.networks import ACTIVATIONS, HIDDEN_INIT_SCALE, MEAN_INIT_SCALE
 
     ortho = jax.nn.initializers.orthogonal
     return dict(
@@ -124,15 +127,15 @@ def brax_ppo_settings(config, hp) -> dict:
             ppo_networks.make_ppo_networks,
             policy_hidden_layer_sizes=config.policy_hidden,
             value_hidden_layer_sizes=config.value_hidden,
-            activation=getattr(linen, config.activation),
+            activation=ACTIVATIONS[config.activation],
             distribution_type="tanh_normal" if config.policy == "tanh" else "normal",
             noise_std_type="log",
             init_noise_std=math.exp(float(hp.init_log_std)),
             policy_network_kernel_init_fn=ortho,
-            policy_network_kernel_init_kwargs={"scale": math.sqrt(2.0)},
+            policy_network_kernel_init_kwargs={"scale": HIDDEN_INIT_SCALE},
             value_network_kernel_init_fn=ortho,
-            value_network_kernel_init_kwargs={"scale": math.sqrt(2.0)},
+            value_network_kernel_init_kwargs={"scale": HIDDEN_INIT_SCALE},
             mean_kernel_init_fn=ortho,
-            mean_kernel_init_kwargs={"scale": 0.01},
+            mean_kernel_init_kwargs={"scale": MEAN_INIT_SCALE},
         ),
     )

@@ -23,7 +23,10 @@ from winjax.ppo.normalize import ObsStats, normalize_obs
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _TANH_DEMO_BOUND = 0.999
-_ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu, "elu": nn.elu, "swish": nn.swish}
+ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu, "elu": nn.elu, "swish": nn.swish}
+HIDDEN_INIT_SCALE = math.sqrt(2.0)  # orthogonal init of every hidden layer
+# A small output scale starts the mean near 0 for every state (Andrychowicz et al. 2021).
+MEAN_INIT_SCALE = 0.01
 
 
 class MLP(nn.Module):
@@ -36,9 +39,9 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        act = _ACTIVATIONS[self.activation]
+        act = ACTIVATIONS[self.activation]
         for width in self.hidden:
-            x = act(nn.Dense(width, kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x))
+            x = act(nn.Dense(width, kernel_init=nn.initializers.orthogonal(HIDDEN_INIT_SCALE))(x))
         return nn.Dense(self.out_size, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
 
 
@@ -51,8 +54,7 @@ class PolicyNet(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        # A small output scale starts the mean near 0 for every state (Andrychowicz et al. 2021).
-        mean = MLP(self.hidden, self.action_size, self.activation, out_scale=0.01)(obs)
+        mean = MLP(self.hidden, self.action_size, self.activation, out_scale=MEAN_INIT_SCALE)(obs)
         log_std = self.param("log_std", nn.initializers.zeros, (self.action_size,))
         return mean, jnp.broadcast_to(log_std, mean.shape)
 
