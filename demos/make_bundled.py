@@ -6,7 +6,8 @@ The scripted expert (`winjax.demos.expert.ScriptedExpert`) drives the teleop rec
 env of `bundled_env_config` from ``env.reset(jax.random.key(seed))``, for seeds 0, 1, 2, ...; a seed
 is skipped (and listed in the manifest) when its episode does not end in installation or its length
 is outside 5800-7900 steps. The kept ones are validated together (exact replay) before the manifest
-is written. Same library versions, same machine type: the same bytes.
+is written. Same library versions, same machine type: the same bytes; on other x86-64 machines, the
+tolerances of ``REPRODUCIBILITY`` (written into the manifest).
 """
 
 from __future__ import annotations
@@ -20,6 +21,19 @@ import sys
 import time
 
 BUNDLED_DATE = "2026-12-12T00:00:00+00:00"
+
+# What a regeneration promises (tests/test_demos_bundled.py checks it). On the machine type that made
+# the files they come back byte for byte. Elsewhere the expert's IK runs through other LAPACK kernels,
+# and its actions can differ in their last bits; the physics then sees the same clipped targets.
+REPRODUCIBILITY = {
+    "same_machine_type": "byte-identical files",
+    "across_machines": {
+        "exact": "lengths, key states, integer and boolean arrays, metadata",
+        "states_atol": 1e-9,
+        "states_max_ulp": 1,
+        "actions_max_ulp": 4,
+    },
+}
 
 
 def main(argv=None) -> int:
@@ -103,6 +117,7 @@ def main(argv=None) -> int:
         "scene_hash": env.scene.config_hash,
         "generator": "demos/make_bundled.py",
         "date": BUNDLED_DATE,
+        "reproducibility": REPRODUCIBILITY,
         "files": files,
         "skipped_seeds": skipped,
         "total_bytes": sum(f["bytes"] for f in files),

@@ -12,3 +12,26 @@ import jax  # noqa: E402
 jax.config.update("jax_compilation_cache_dir", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def pytest_report_header(config):
+    """The machine and the versions at the top of the run, so a failure names where it happened."""
+    import platform
+    import subprocess
+    from importlib import metadata
+
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError):
+        lscpu = ""
+    wanted = ("Architecture", "Model name", "Vendor ID", "CPU(s)", "Flags")
+    cpu = [line.strip() for line in lscpu.splitlines() if line.split(":")[0].strip() in wanted]
+    cpu = [line if not line.startswith("Flags") else f"Flags: {len(line.split()) - 1} flags" for line in cpu]
+    names = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "scipy", "flax", "optax", "orbax-checkpoint")
+    versions = []
+    for name in names:
+        try:
+            versions.append(f"{name} {metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            versions.append(f"{name} -")
+    return [f"machine: {platform.platform()}; " + "; ".join(cpu), "versions: " + ", ".join(versions)]

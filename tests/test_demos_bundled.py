@@ -6,7 +6,14 @@ import time
 import numpy as np
 import pytest
 
-from winjax.demos.bundled import BUNDLED_DIR, bundled_env_config, load_bundled, read_manifest, sha256
+from winjax.demos.bundled import (
+    BUNDLED_DIR,
+    bundled_env_config,
+    load_bundled,
+    read_manifest,
+    regeneration_problems,
+    sha256,
+)
 from winjax.demos.preprocess import to_demo_set
 from winjax.demos.validate import format_report, validate
 from winjax.env import make_env
@@ -100,8 +107,12 @@ def test_rich_observations_of_demo_states_match_the_envs_own(bundled):
         rep.state(rich, len(rep.obs))
 
 
-def test_make_bundled_regenerates_a_shipped_demo_byte_for_byte(tmp_path):
-    # The generator's promise: same versions, same machine type, same bytes. Seed 5 is the shortest.
+def test_make_bundled_regenerates_a_shipped_demo_as_its_manifest_promises(tmp_path):
+    """Seed 5 (the shortest) regenerated on this machine keeps the manifest's cross-machine promise:
+    integer arrays, lengths, key states and metadata exactly; states within 1e-9 (or one float32 ulp:
+    they are stored as float32); actions within a few float32 ulps (the expert's IK goes through
+    LAPACK, whose kernels differ between CPU families). Byte identity holds only on the machine type
+    that generated the files, so it is not asserted."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -109,8 +120,35 @@ def test_make_bundled_regenerates_a_shipped_demo_byte_for_byte(tmp_path):
     )
     make_bundled = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(make_bundled)
-    shipped = next(f for f in read_manifest()["files"] if f["seed"] == 5)
+    manifest = read_manifest()
+    promise = manifest["reproducibility"]["across_machines"]
+    assert promise == make_bundled.REPRODUCIBILITY["across_machines"]
+    shipped = next(f for f in manifest["files"] if f["seed"] == 5)
     assert make_bundled.main(["--out", str(tmp_path), "--count", "1", "--first-seed", "5"]) == 0
     made = read_manifest(str(tmp_path))["files"][0]
-    assert (made["seed"], made["length"]) == (5, shipped["length"])
-    assert sha256(str(tmp_path / "demo_00.npz")) == shipped["sha256"]
+    assert (made["seed"], made["length"], made["key_states"]) == (5, shipped["length"], shipped["key_states"])
+    problems = regeneration_problems(
+        os.path.join(BUNDLED_DIR, shipped["file"]), str(tmp_path / "demo_00.npz"), promise
+    )
+    assert problems == []
+
+
+def test_the_regeneration_promise_allows_a_few_ulps_of_actions_and_nothing_else(tmp_path):
+    promise = read_manifest()["reproducibility"]["across_machines"]
+    src = os.path.join(BUNDLED_DIR, "demo_05.npz")
+    with np.load(src) as d:
+        arrays = {k: d[k] for k in d.files}
+
+    def variant(name, change):
+        out = dict(arrays)
+        out[name] = change(out[name].copy())
+        path = str(tmp_path / f"{name}.npz")
+        np.savez(path, **out)
+        return regeneration_problems(src, path, promise)
+
+    one_ulp = lambda x: np.nextafter(x, np.float32(np.inf)).astype(x.dtype)  # noqa: E731
+    assert variant("actions", one_ulp) == []
+    assert variant("actions", lambda x: x + np.float32(1e-4)) != []
+    assert variant("qvel", one_ulp) == []
+    assert variant("qvel", lambda x: one_ulp(one_ulp(one_ulp(x)))) != []
+    assert variant("key_states", lambda x: x + 1) == ["key_states: not equal"]

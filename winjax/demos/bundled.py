@@ -6,6 +6,8 @@ import hashlib
 import json
 import os
 
+import numpy as np
+
 from winjax.demos.io import load_demos
 from winjax.demos.schema import DemoError, Demos, concat_episodes
 
@@ -30,6 +32,38 @@ def read_manifest(folder: str = BUNDLED_DIR) -> dict:
         raise FileNotFoundError(f"{path}: no demonstration manifest (run demos/make_bundled.py)")
     with open(path) as f:
         return json.load(f)
+
+
+def within_ulps(a: np.ndarray, b: np.ndarray, max_ulp: int, atol: float) -> np.ndarray:
+    """bool mask: ``|a - b| <= max(atol, max_ulp ulps of the larger magnitude in a's dtype)``."""
+    big = np.maximum(np.abs(a), np.abs(b)).astype(a.dtype)
+    diff = np.abs(a.astype(np.float64) - b.astype(np.float64))
+    return diff <= np.maximum(atol, max_ulp * np.spacing(big).astype(np.float64))
+
+
+def regeneration_problems(shipped: str, made: str, promise: dict) -> list[str]:
+    """How a regenerated demo file ``made`` breaks the manifest's cross-machine ``promise`` against
+    the ``shipped`` one (empty: it keeps it). Non-float arrays (metadata included) must be equal;
+    float arrays within ``states_atol`` or ``states_max_ulp`` ulps, ``actions`` within
+    ``actions_max_ulp`` ulps."""
+    problems = []
+    with np.load(shipped) as a, np.load(made) as b:
+        if sorted(a.files) != sorted(b.files):
+            return [f"members {sorted(a.files)} != {sorted(b.files)}"]
+        for name in sorted(a.files):
+            x, y = a[name], b[name]
+            if (x.dtype, x.shape) != (y.dtype, y.shape):
+                problems.append(f"{name}: {x.dtype}{list(x.shape)} != {y.dtype}{list(y.shape)}")
+            elif not np.issubdtype(x.dtype, np.floating):
+                if not np.array_equal(x, y):
+                    problems.append(f"{name}: not equal")
+            else:
+                ulps = promise["actions_max_ulp" if name == "actions" else "states_max_ulp"]
+                ok = within_ulps(x, y, ulps, promise["states_atol"])
+                if not ok.all():
+                    worst = float(np.max(np.abs(x.astype(np.float64) - y.astype(np.float64))))
+                    problems.append(f"{name}: {int((~ok).sum())} values outside (max |diff| {worst:.3g})")
+    return problems
 
 
 def bundled_paths(folder: str = BUNDLED_DIR, verify: bool = True) -> list[str]:
