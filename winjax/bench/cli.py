@@ -8,7 +8,7 @@ import dataclasses
 import os
 import sys
 
-PRESET_NAMES = ("cpu-quick", "cpu", "paper", "full", "strategies")
+PRESET_NAMES = ("cpu-quick", "cpu", "paper", "full", "strategies", "paper-task", "paper-task-strategies")
 
 
 def add_parser(sub) -> None:

@@ -105,6 +105,8 @@ class ConvergencePreset:
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
         strategies: demo strategies compared, all in one compiled program (`union_strategy`); M1's
             setting is labelled with the first.
+        strategy_n: ``(strategy, N)`` pairs: a strategy that runs at its own N instead of
+            ``n_values`` (a curriculum runs for as long as it needs, not for the paper's 20 updates).
     """
 
     name: str
@@ -127,10 +129,14 @@ class ConvergencePreset:
     pybullet_budget_s: float | None = None
     paper_seed0: bool = False
     strategies: tuple[str, ...] = ("paper",)
+    strategy_n: tuple[tuple[str, int], ...] = ()
 
     def settings(self) -> list[Setting]:
+        own = dict(self.strategy_n)
         out = [Setting(None, 0, self.strategies[0])]
-        out += [Setting(d, n, st) for st in self.strategies for d in self.demos for n in self.n_values]
+        for st in self.strategies:
+            ns = (own[st],) if st in own else self.n_values
+            out += [Setting(d, n, st) for d in self.demos for n in ns]
         return out
 
     @property
@@ -286,7 +292,59 @@ def _strategies() -> ConvergencePreset:
     )
 
 
-PRESETS = {"cpu-quick": _cpu_quick, "cpu": _cpu, "paper": _paper, "full": _full, "strategies": _strategies}
+def _paper_task_preset(name: str, description: str, **changes) -> ConvergencePreset:
+    """The paper's own task (`EnvConfig.paper`: 21-number state, sparse rewards, 3000-step episodes) on
+    MJX Warp: 128 envs x 32 steps per agent, gamma 0.99 as the paper, 10 seeds x ten demos, N = 20.
+
+    Evals are as long as an episode (3000 steps), so they come every 20 updates on 16 start states."""
+    fields = dict(
+        env=EnvConfig.paper(backend="mjx", mjx_impl="warp"),
+        ppo=_gpu_ppo(128, 500, 256),
+        hp=_gpu_hp(gamma=0.99),
+        criteria=Criteria(eval_every=20, eval_episodes=16, patience=2),
+        seeds=10,
+        demos=tuple(range(10)),
+        n_values=(20,),
+        budget_updates=500,
+        max_agents=210,
+        paper_seed0=True,
+        solo=False,
+        brax=False,
+    )
+    fields.update(changes)
+    return ConvergencePreset(name, description, **fields)
+
+
+def _paper_task() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task",
+        "the paper's protocol on the paper's task: M1 and ten M2 agents (one demonstration each, "
+        "N = 20), 10 seeds each; seed 0 alone is the paper's one-agent-per-setting run",
+    )
+
+
+def _paper_task_strategies() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task-strategies",
+        "the paper's task: M1, the paper's strategy (N = 20) and the reverse curriculum from demo states "
+        "(N = 500), 10 seeds x ten demonstrations, in one program",
+        strategies=("paper", "reset"),
+        strategy_n=(("reset", 500),),
+        # A demo is 5,800-7,900 steps: 320 steps a move covers it in about 20 moves.
+        hp=_gpu_hp(gamma=0.99, reset_step=320, reset_window=320),
+        budget_minutes=5.0,
+    )
+
+
+PRESETS = {
+    "cpu-quick": _cpu_quick,
+    "cpu": _cpu,
+    "paper": _paper,
+    "full": _full,
+    "strategies": _strategies,
+    "paper-task": _paper_task,
+    "paper-task-strategies": _paper_task_strategies,
+}
 
 
 def preset(name: str) -> ConvergencePreset:
