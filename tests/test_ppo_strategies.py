@@ -4,7 +4,6 @@ strategy's start states, N = 0 == M1 bit for bit and one program for every N (ti
 import dataclasses
 import functools
 import math
-import types
 
 import jax
 import jax.numpy as jnp
@@ -113,29 +112,53 @@ def test_masked_quantiles_nearest_rank():
 
 
 def test_reset_schedule_and_curriculum():
-    hp = HParams.create(demo_updates=4, reset_fraction=0.5, reset_threshold=0.5, reset_step=3)
-    p = [float(D.reset_probability(hp, jnp.int32(k))) for k in (0, 2, 4, 9)]
-    np.testing.assert_allclose(p, [0.5, 0.25, 0.0, 0.0])
-    assert float(D.reset_probability(hp.replace(demo_updates=jnp.int32(0)), jnp.int32(0))) == 0.0
+    hp = HParams.create(
+        demo_updates=4, reset_fraction=0.5, reset_threshold=0.5, reset_step=3, reset_forward=2
+    )
+    state = D.ResetState.zeros(2)
+    # While the frontier moves back p is reset_fraction; in the forward phase it falls to 0.
+    p = [float(D.reset_probability(hp, jnp.int32(k), state)) for k in (0, 2, 4, 9)]
+    np.testing.assert_allclose(p, [0.5, 0.5, 0.0, 0.0])
+    fwd = [
+        float(D.reset_probability(hp, jnp.int32(0), state.replace(forward=jnp.int32(f))))
+        for f in (0, 1, 2, 5)
+    ]
+    np.testing.assert_allclose(fwd, [0.5, 0.25, 0.0, 0.0])
+    assert float(D.reset_probability(hp.replace(demo_updates=jnp.int32(0)), jnp.int32(0), state)) == 0.0
     demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.zeros((1, 6)))
     idx = [int(D.reset_start_index(demos, hp, jnp.int32(b))) for b in (0, 2, 10)]
     assert idx == [5, 3, 0]
-    state = D.ResetState.zeros(2)
     on = jnp.ones((), bool)
     flags = jnp.zeros(2, bool)
-    moved = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(2)), hp, on, flags)
-    kept = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(1)), hp, on, flags)
-    off = D.advance_curriculum(state, D.ResetStats(jnp.int32(4), jnp.int32(4), jnp.int32(4)), hp, ~on, flags)
+    last = jnp.int32(5)
+
+    def advance(s, ended, successes, active=on, h=hp):
+        return D.advance_curriculum(
+            s, D.ResetStats(jnp.int32(ended), jnp.int32(ended), jnp.int32(successes)), h, active, flags, last
+        )
+
+    moved, kept, off = advance(state, 4, 2), advance(state, 4, 1), advance(state, 4, 4, ~on)
     assert (int(moved.back), int(kept.back), int(off.back)) == (3, 0, 0)
+    assert (int(moved.ended), int(kept.ended), int(kept.successes)) == (0, 4, 1)  # counts restart on a move
+    # Counts add up across updates until enough episodes have ended at the frontier.
+    patient = hp.replace(reset_min_episodes=jnp.int32(6))
+    once = advance(state, 4, 4, h=patient)
+    twice = advance(once, 4, 2, h=patient)
+    assert (int(once.back), int(twice.back), int(twice.ended)) == (0, 3, 0)
+    # At the demo's first state a pass starts the forward phase instead of moving further back.
+    at_start = state.replace(back=jnp.int32(6))
+    fwd0 = advance(at_start, 4, 4)
+    fwd1 = advance(fwd0, 0, 0)
+    assert (int(fwd0.back), int(fwd0.forward), int(fwd1.forward)) == (6, 0, 1)
+    assert int(advance(at_start, 4, 1).forward) == -1
 
 
 def test_reset_starts_spread_over_the_window():
     demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.arange(6.0)[None])
-    identity = types.SimpleNamespace(start_from=lambda start, key: start)  # returns the demo step
 
     def starts(window, back):
         hp = HParams.create(reset_window=window)
-        got = D.demo_start_state(identity, demos, hp, jnp.int32(back), jax.random.key(0), num_envs=64)
+        got = D.demo_start_indices(demos, hp, jnp.int32(back), jax.random.key(0), num_envs=64)
         return set(np.asarray(got).astype(int).tolist())
 
     assert starts(2, 2) == {3, 4, 5}  # start index 3, up to two steps later
@@ -333,7 +356,10 @@ def test_added_terms_active_for_n_updates():
 def test_reset_strategy_starts_episodes_from_demo_states():
     m = _result("reset").metrics
     p = np.asarray(m.reset_probability)[1]
-    np.testing.assert_allclose(p[:N_ACTIVE], 0.5 * (1 - np.arange(N_ACTIVE) / N_ACTIVE), rtol=1e-6)
+    # The frontier is still moving back while the demos are on (three moves cross this demo), so p
+    # stays at reset_fraction; after N it is 0.
+    np.testing.assert_allclose(p[:N_ACTIVE], 0.5, rtol=1e-6)
+    assert np.all(p[N_ACTIVE:] == 0)
     starts = np.asarray(m.reset_starts)[1]
     assert starts[0] > 0 and np.all(starts[N_ACTIVE:] == 0)
     # One-step episodes with positive reward succeed: with threshold 0 the start moves back once per

@@ -326,12 +326,23 @@ def _paper_task() -> ConvergencePreset:
 def _paper_task_strategies() -> ConvergencePreset:
     return _paper_task_preset(
         "paper-task-strategies",
-        "the paper's task: M1, the paper's strategy (N = 20) and the reverse curriculum from demo states "
-        "(N = 500), 10 seeds x ten demonstrations, in one program",
+        "the paper's task: M1, the paper's strategy (N = 20) and the adaptive reverse-then-forward "
+        "curriculum from demo states (N = 500), 10 seeds x ten demonstrations, in one program",
         strategies=("paper", "reset"),
         strategy_n=(("reset", 500),),
-        # A demo is 5,800-7,900 steps: 320 steps a move covers it in about 20 moves.
-        hp=_gpu_hp(gamma=0.99, reset_step=320, reset_window=320),
+        # A demo is 5,800-7,900 steps: 320 steps a move covers it in about 20 moves. The task's own
+        # episodes last 3000 steps and a curriculum episode a few hundred, so most auto-resets go to
+        # the frontier (reset_fraction 0.9) for a fair share of the envs to be there at any time.
+        hp=_gpu_hp(
+            gamma=0.99,
+            reset_fraction=0.9,
+            reset_threshold=0.5,
+            reset_min_episodes=16,
+            reset_step=320,
+            reset_window=320,
+            reset_horizon=200,
+            reset_forward=50,
+        ),
         budget_minutes=5.0,
     )
 

@@ -188,14 +188,22 @@ class HParams:
         sil_coef: ``sil``: weight of the self-imitation loss.
         sil_value_coef: ``sil``: β, weight of its value term ``(β/2) E[((G - V)+)^2]`` (0.01 as in
             junhyukoh/self-imitation-learning).
-        reset_fraction: ``reset``: p_0, the fraction of auto-resets that start from a demo state at
-            update 0; ``p_k = p_0 (1 - k / N)`` while ``k < N``, then 0.
-        reset_threshold: ``reset``: success rate of the demo-started episodes that finished in an
-            update above which the start moves ``reset_step`` demo steps backwards.
-        reset_step: ``reset``: demo steps the start moves back each time.
+        reset_fraction: ``reset``: p_0, the fraction of auto-resets that start at the curriculum's
+            frontier while it moves back; it falls to 0 over the forward phase, and is 0 once
+            ``k >= N``.
+        reset_threshold: ``reset``: success rate from the frontier at which it moves
+            ``reset_step`` demo steps backwards (or, at the demo's first state, the forward phase
+            begins).
+        reset_min_episodes: ``reset``: demo-started episodes that must have ended at a frontier
+            before its success rate counts.
+        reset_step: ``reset``: demo steps the frontier moves back each time.
         reset_window: ``reset``: each demo-started env begins at its own demo step, uniform in
             ``[start, start + reset_window]`` (clipped to the demo), so a rollout's demo starts
             spread over the part of the demo already learned; 0: all begin at the start.
+        reset_horizon: ``reset``: a demo-started episode is truncated after this many steps more
+            than the demo took from its start state (0: the env's own ``max_steps``).
+        reset_forward: ``reset``: updates over which the forward phase widens the starts to the
+            task's own.
         warmstart_lr: Adam step size of the behaviour-cloning and critic warm starts.
         demo_recompute: the ``switch`` slot strategy: 1 fills the slot as ``recompute``, 0 as
             ``paper`` (other strategies ignore it).
@@ -222,6 +230,9 @@ class HParams:
     reset_threshold: jax.Array
     reset_step: jax.Array
     reset_window: jax.Array
+    reset_min_episodes: jax.Array
+    reset_horizon: jax.Array
+    reset_forward: jax.Array
     warmstart_lr: jax.Array
     demo_recompute: jax.Array
 
@@ -250,6 +261,9 @@ class HParams:
         reset_threshold: float = 0.5,
         reset_step: int = 10,
         reset_window: int = 0,
+        reset_min_episodes: int = 1,
+        reset_horizon: int = 0,
+        reset_forward: int = 20,
         warmstart_lr: float = 1e-3,
         demo_recompute: int = 0,
     ) -> HParams:
@@ -278,6 +292,9 @@ class HParams:
             reset_threshold=f32(reset_threshold),
             reset_step=i32(reset_step),
             reset_window=i32(reset_window),
+            reset_min_episodes=i32(reset_min_episodes),
+            reset_horizon=i32(reset_horizon),
+            reset_forward=i32(reset_forward),
             warmstart_lr=f32(warmstart_lr),
             demo_recompute=i32(demo_recompute),
         )

@@ -21,8 +21,9 @@ Strategies are chosen statically by name from `STRATEGIES` (``PPOConfig.demo_str
 - *loss* strategies add a term on the run's demo rows (all its valid rows, every minibatch step):
   ``dapg`` (``-λ0 λ1^k E_D[log π(a|s)]``, `dapg_term`) and ``sil`` (self-imitation, `sil_terms`).
 - ``reset``: a fraction p_k of the training envs' auto-resets start from the demo's stored simulator
-  states, a reverse curriculum that moves backwards from installation as those episodes succeed
-  (`ResetState`, `reset_hook`).
+  states, an adaptive reverse-then-forward curriculum (RFCL): the frontier moves backwards from
+  installation as the episodes started there succeed, and once it has reached the demo's first state
+  the starts widen to the task's own (`ResetState`, `reset_hook`, `advance_curriculum`).
 
 Every strategy acts only while ``update_idx < hp.demo_updates`` (N) and every number of it is traced
 from `HParams`: one compiled program serves every N, and with N = 0 a run is M1's bit for bit. Every
@@ -492,20 +493,43 @@ def episode_success(reward: jax.Array, done: jax.Array, truncated: jax.Array) ->
 
 @struct.dataclass
 class ResetState:
-    """The ``reset`` strategy's part of the carry.
+    """The ``reset`` strategy's part of the carry: an adaptive reverse-then-forward curriculum.
+
+    Episodes start at a frontier state of the run's demonstration, ``back`` demo steps before its end.
+    The frontier moves back once the episodes started from it succeed often enough; once it has
+    reached the demo's first state and succeeds from there, the start distribution widens to the
+    task's own over ``reset_forward`` updates (the forward phase), as in RFCL (Tao et al. 2024).
 
     Attributes:
-        back: i32[]: demo steps back from the demo's last start; the start index is
+        back: i32[]: demo steps back from the demo's last start; the frontier's index is
             ``max(L - 1 - back, 0)`` for a demo of L starts.
         from_demo: bool[B]: env b's current episode started from a demo state.
+        ended: i32[]: demo-started episodes that ended since the frontier last moved.
+        successes: i32[]: those of them that succeeded.
+        forward: i32[]: updates into the forward phase (-1: still moving back).
     """
 
     back: jax.Array
     from_demo: jax.Array
+    ended: jax.Array
+    successes: jax.Array
+    forward: jax.Array
 
     @classmethod
     def zeros(cls, num_envs: int) -> ResetState:
-        return cls(back=jnp.zeros((), jnp.int32), from_demo=jnp.zeros((num_envs,), bool))
+        zero = jnp.zeros((), jnp.int32)
+        return cls(
+            back=zero,
+            from_demo=jnp.zeros((num_envs,), bool),
+            ended=zero,
+            successes=zero,
+            forward=jnp.full((), -1, jnp.int32),
+        )
+
+    @property
+    def frontier_rate(self) -> jax.Array:
+        """f32[]: success rate from the frontier since it last moved (0 before any episode ended)."""
+        return self.successes.astype(jnp.float32) / jnp.maximum(self.ended, 1).astype(jnp.float32)
 
 
 @struct.dataclass
@@ -517,35 +541,60 @@ class ResetStats:
     successes: jax.Array
 
 
-def reset_probability(hp: HParams, update_idx: jax.Array) -> jax.Array:
-    """``p_k = p_0 (1 - k / N)`` while ``k < N``, else 0."""
-    n = jnp.maximum(hp.demo_updates, 1).astype(jnp.float32)
-    p = hp.reset_fraction * (1.0 - update_idx.astype(jnp.float32) / n)
-    return jnp.where(update_idx < hp.demo_updates, jnp.clip(p, 0.0, 1.0), 0.0)
+def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> jax.Array:
+    """p_k, the chance that an auto-reset starts at the curriculum instead of the task's own start.
+
+    ``reset_fraction`` while the frontier moves back; in the forward phase it falls linearly to 0
+    over ``reset_forward`` updates; 0 once ``k >= N``.
+    """
+    p0 = jnp.clip(hp.reset_fraction, 0.0, 1.0)
+    span = jnp.maximum(hp.reset_forward, 1).astype(jnp.float32)
+    fading = jnp.clip(1.0 - state.forward.astype(jnp.float32) / span, 0.0, 1.0)
+    p = jnp.where(state.forward < 0, p0, p0 * fading)
+    return jnp.where(update_idx < hp.demo_updates, p, 0.0)
 
 
-def _last_start(demos: DemoSet, hp: HParams) -> jax.Array:
+def last_start(demos: DemoSet, hp: HParams) -> jax.Array:
     """i32[]: the index of demo ``hp.demo_index``'s last start state (0 for an empty demo)."""
     return jnp.maximum(jnp.sum(demos.start_mask[hp.demo_index].astype(jnp.int32)) - 1, 0)
 
 
 def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array:
     """i32[]: the start state of demo ``hp.demo_index`` that ``back`` steps back from its end is."""
-    last = _last_start(demos, hp)
+    last = last_start(demos, hp)
     return jnp.clip(last - back, 0, last)
+
+
+def demo_start_indices(
+    demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
+) -> jax.Array:
+    """i32[num_envs]: the demo steps episodes start from: each ``U{0..reset_window}`` demo steps after
+    the frontier (clipped to the demo's last start)."""
+    offsets = jax.random.randint(key, (num_envs,), 0, jnp.maximum(hp.reset_window, 0) + 1)
+    return jnp.minimum(reset_start_index(demos, hp, back) + offsets, last_start(demos, hp))
 
 
 def demo_start_state(
     env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
 ) -> EnvState:
     """One first `EnvState` per env (leading axis ``[num_envs]``) of episodes started from the
-    curriculum's demo states: each ``U{0..reset_window}`` demo steps after the curriculum's start
-    index (clipped to the demo's last start)."""
+    curriculum's demo states (`demo_start_indices`).
+
+    With ``hp.reset_horizon > 0`` such an episode is truncated (and bootstrapped) after
+    ``reset_horizon`` steps more than the demo took from its start state: an episode from near the
+    end of a demo is short, so the envs come back to the frontier often even when the task's own
+    episodes are long (the paper's 3000 steps)."""
     key_index, key_env = jax.random.split(key)
-    offsets = jax.random.randint(key_index, (num_envs,), 0, jnp.maximum(hp.reset_window, 0) + 1)
-    indices = jnp.minimum(reset_start_index(demos, hp, back) + offsets, _last_start(demos, hp))
+    indices = demo_start_indices(demos, hp, back, key_index, num_envs)
     starts = jax.tree.map(lambda x: x[hp.demo_index][indices], demos.starts)
-    return jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
+    state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
+    # Envs without a step limit of their own (the probes) keep their episodes as they are.
+    max_steps = getattr(getattr(env, "config", None), "max_steps", None)
+    if max_steps is None:
+        return state
+    horizon = jnp.minimum(hp.reset_horizon + (last_start(demos, hp) - indices), max_steps)
+    step = jnp.where(hp.reset_horizon > 0, max_steps - horizon, state.step).astype(state.step.dtype)
+    return state.replace(step=step)
 
 
 def reset_hook(start: EnvState, p: jax.Array):
@@ -599,13 +648,39 @@ def reset_hook(start: EnvState, p: jax.Array):
 
 
 def advance_curriculum(
-    state: ResetState, stats: ResetStats, hp: HParams, active: jax.Array, from_demo: jax.Array
+    state: ResetState,
+    stats: ResetStats,
+    hp: HParams,
+    active: jax.Array,
+    from_demo: jax.Array,
+    last: jax.Array,
 ) -> ResetState:
-    """Moves the start back by ``hp.reset_step`` when the demo-started episodes that ended in this
-    rollout succeeded at a rate of at least ``hp.reset_threshold`` (only while active)."""
-    rate = stats.successes.astype(jnp.float32) / jnp.maximum(stats.ended, 1).astype(jnp.float32)
-    move = active & (stats.ended > 0) & (rate >= hp.reset_threshold)
-    return ResetState(back=state.back + jnp.where(move, hp.reset_step, 0), from_demo=from_demo)
+    """One update of the curriculum (only while ``active``).
+
+    The rollout's demo-started episodes that ended add to the frontier's counts. Once at least
+    ``reset_min_episodes`` have ended there and their success rate is at least ``reset_threshold``,
+    the frontier moves ``reset_step`` demo steps back and its counts start again, or, if it already
+    stood at the demo's first state (``back >= last``), the forward phase begins. In the forward
+    phase ``forward`` counts updates.
+    """
+    ended = state.ended + stats.ended
+    successes = state.successes + stats.successes
+    rate = successes.astype(jnp.float32) / jnp.maximum(ended, 1).astype(jnp.float32)
+    reverse = state.forward < 0
+    passed = (
+        active & reverse & (ended >= jnp.maximum(hp.reset_min_episodes, 1)) & (rate >= hp.reset_threshold)
+    )
+    at_start = state.back >= last
+    move = passed & ~at_start
+    begin_forward = passed & at_start
+    forward = jnp.where(begin_forward, 0, jnp.where(~reverse & active, state.forward + 1, state.forward))
+    return ResetState(
+        back=state.back + jnp.where(move, hp.reset_step, 0),
+        from_demo=from_demo,
+        ended=jnp.where(passed, 0, ended),
+        successes=jnp.where(passed, 0, successes),
+        forward=forward.astype(jnp.int32),
+    )
 
 
 def sample_slot(

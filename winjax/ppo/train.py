@@ -103,7 +103,9 @@ class UpdateMetrics:
         sil_rows: rows the ``sil`` term saw per step (demo rows and successful agent rows).
         reset_starts: episodes started from a demo state during this rollout (``reset``).
         reset_ended, reset_successes: demo-started episodes that ended in it, and those that succeeded.
-        reset_back: the curriculum's steps back from the demo's end, after this update.
+        reset_back: the curriculum's frontier, in demo steps back from the demo's end, after this update.
+        reset_frontier_rate: success rate from the frontier since it last moved, after this update.
+        reset_forward: updates into the curriculum's forward phase (-1: still moving back).
         reset_probability: p_k of this update.
         nonfinite_rows: rollout rows with a non-finite reward or observation (left out of training).
         nonfinite_grads: minibatch steps skipped because the gradient was not finite.
@@ -148,6 +150,8 @@ class UpdateMetrics:
     reset_ended: jax.Array
     reset_successes: jax.Array
     reset_back: jax.Array
+    reset_frontier_rate: jax.Array
+    reset_forward: jax.Array
     reset_probability: jax.Array
     nonfinite_rows: jax.Array
     nonfinite_grads: jax.Array
@@ -404,7 +408,7 @@ class PPO:
                 start = D.demo_start_state(
                     self.env, self.demos, hp, carry.demo_reset.back, key_state, self.config.num_envs
                 )
-                reset_p = D.reset_probability(hp, learner.update_idx)
+                reset_p = D.reset_probability(hp, learner.update_idx, carry.demo_reset)
                 restart = D.reset_hook(start, reset_p)
                 zero = jnp.zeros((), jnp.int32)
                 restart_carry = (carry.demo_reset.from_demo, D.ResetStats(zero, zero, zero), key_hook)
@@ -502,7 +506,8 @@ class PPO:
         reset_stats = D.ResetStats(zero_i, zero_i, zero_i)
         if restart is not None:
             from_demo, reset_stats, _ = out.restart_carry
-            demo_reset = D.advance_curriculum(carry.demo_reset, reset_stats, hp, active, from_demo)
+            last = D.last_start(self.demos, hp)
+            demo_reset = D.advance_curriculum(carry.demo_reset, reset_stats, hp, active, from_demo, last)
         dst = records.demo_stats
         dapg_w = D.dapg_weight(hp, learner.update_idx) if "dapg" in names else jnp.zeros((), jnp.float32)
         metrics = UpdateMetrics(
@@ -544,6 +549,10 @@ class PPO:
             reset_ended=reset_stats.ended,
             reset_successes=reset_stats.successes,
             reset_back=zero_i if demo_reset is None else demo_reset.back,
+            reset_frontier_rate=jnp.zeros((), jnp.float32)
+            if demo_reset is None
+            else demo_reset.frontier_rate,
+            reset_forward=jnp.full((), -1, jnp.int32) if demo_reset is None else demo_reset.forward,
             reset_probability=reset_p,
             nonfinite_rows=jnp.sum((~traj.finite).astype(jnp.int32)),
             nonfinite_grads=jnp.sum(records.nonfinite_grad.astype(jnp.int32)),
