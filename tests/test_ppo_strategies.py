@@ -478,3 +478,67 @@ def test_window_demo_starts_are_valid_states(window):
         if held:  # the weld holds the window's grasp point at the tool
             assert grasp_gap < env.config.pickup_threshold
     assert bool(state.task.installed)  # the last start installs at once with the demo's last action
+
+
+# --- the curriculum on a probe with a known answer --------------------------------------------------
+
+
+@functools.cache
+def _chain_run():
+    chain = P.ChainProbe()
+    xs = np.linspace(0.0, 1.0, 11, dtype=np.float32)[None, :, None]  # a demo walking 0 -> 1
+    demos = demo_set_from_episodes(xs, np.ones_like(xs), np.zeros((1, 11)), np.ones((1, 11), bool))
+    demos = demos.replace(starts=jnp.asarray(xs[..., 0]), start_mask=jnp.ones((1, 11), bool))
+    cfg = PPOConfig(
+        num_envs=16,
+        unroll_length=16,
+        num_minibatches=2,
+        num_epochs=4,
+        num_updates=80,
+        policy_hidden=(16,),
+        value_hidden=(16,),
+        demo_slot=0,
+        demo_strategy="reset",
+    )
+    hp = HParams.create(
+        policy_lr=3e-3,
+        value_lr=3e-3,
+        gamma=0.95,
+        demo_updates=80,
+        reset_fraction=1.0,
+        reset_threshold=0.6,
+        reset_min_episodes=8,
+        reset_step=2,
+        reset_forward=6,
+    )
+    ppo = make_ppo(chain, cfg, demos)
+    return ppo, hp, jax.block_until_ready(jax.jit(ppo.train)(jax.random.key(0), hp))
+
+
+def test_curriculum_frontier_moves_only_past_the_threshold_and_reaches_the_task_start():
+    ppo, hp, out = _chain_run()
+    m = out.metrics
+    back, forward = np.asarray(m.reset_back), np.asarray(m.reset_forward)
+    ended, successes = np.asarray(m.reset_ended), np.asarray(m.reset_successes)
+    threshold, least = float(hp.reset_threshold), int(hp.reset_min_episodes)
+    # Replay the counts: the frontier moves (or the forward phase begins) exactly at the updates
+    # where the episodes ended at it since its last move reach the threshold.
+    count, wins, before, moves = 0, 0, 0, 0
+    for k in range(len(back)):
+        count, wins = count + ended[k], wins + successes[k]
+        passed = forward[k - 1] < 0 if k else True
+        passed = passed and count >= least and wins / max(count, 1) >= threshold
+        moved = back[k] > before or (forward[k] == 0 and (k == 0 or forward[k - 1] < 0))
+        assert moved == passed, f"update {k}: moved {moved}, passed {passed} ({wins}/{count})"
+        if passed:
+            count, wins, moves = 0, 0, moves + 1
+        before = back[k]
+    assert np.all(np.diff(back) >= 0) and moves >= 6
+    # It walked back to the demo's first state (x = 0, the task's own start), then widened the
+    # starts to the task's own: p falls to 0 over reset_forward updates.
+    assert back[-1] >= 10 and forward[-1] >= int(hp.reset_forward)
+    p = np.asarray(m.reset_probability)
+    assert p[0] == 1.0 and p[-1] == 0.0
+    # And the policy it leaves solves the task from its own start: push right all the way.
+    action = ppo.act(out.carry.learner, jnp.linspace(0.0, 0.9, 10)[:, None])
+    assert np.all(np.asarray(action) > 0.5)

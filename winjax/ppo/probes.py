@@ -291,6 +291,38 @@ def _pad_obs(state: EnvState, size: int) -> EnvState:
 
 
 @dataclasses.dataclass(frozen=True)
+class ChainProbe:
+    """A sparse-reward line: x starts at 0, an action moves it by ``speed * clip(a, -1, 1)``, and
+    reaching ``x >= 1`` pays 1 and ends the episode; ``time_limit`` steps truncate it.
+
+    From the start the goal takes ``ceil(1 / speed)`` steps of the largest action, which a zero-mean
+    random policy almost never strings together; from a state near the goal one step does. So a
+    reverse curriculum over a demonstration's states (``start_from`` takes a stored x) is what makes
+    it learnable, and its known answer is the frontier walking back to x = 0. Optimal action: +1.
+    """
+
+    speed: float = 0.1
+    time_limit: int = 15
+    observation_size: int = 1
+    action_size: int = 1
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return _state(jnp.zeros(1), 0.0, key)
+
+    def start_from(self, start: jax.Array, key: jax.Array) -> EnvState:
+        return _state(jnp.reshape(start, (1,)), 0.0, key)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        x = state.obs[0] + self.speed * jnp.clip(action[0], -1.0, 1.0)
+        x = jnp.maximum(x, 0.0)
+        goal = x >= 1.0 - 1e-6
+        return _advance(self, state, x[None], 0.0, goal.astype(jnp.float32), goal, self.time_limit)
+
+    def optimal_action(self) -> jax.Array:
+        return jnp.ones(1)
+
+
+@dataclasses.dataclass(frozen=True)
 class ProbeBank:
     """Several probes behind one env; ``index`` (an int or a traced i32) chooses the one that runs.
 
