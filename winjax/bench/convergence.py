@@ -553,6 +553,8 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
     agents = [(s, k) for s in settings for k in range(p.seeds)]
     hps = agent_hparams(p, [s for s, _ in agents])
     run = {"env": env, "settings": settings, "agents": agents, "groups": [], "warmup_s": warm_up(env)}
+    if demos is not None and demos.start_mask is not None:
+        run["demo_starts"] = np.asarray(demos.start_mask).sum(axis=1)
     if run["warmup_s"]:
         log(
             f"winjax: MJX Warp kernels built and loaded in {run['warmup_s']:.1f}s (not counted in the clocks)"
@@ -658,7 +660,12 @@ def _strategy_summary(times: list[dict], crit: str, unit: str, base: stats.Censo
             rows = [r for r in m2 if r["strategy"] == st and r["n"] == n]
             pooled = _censored(rows, crit, unit)
             entry = {"summary": stats.summarize(pooled), "vs_M1": stats.speedup(base, pooled)}
+            # The paper's strategy at the same N, else at its own largest N (a curriculum runs at an
+            # N of its own: it is compared with the paper's strategy as the paper ran it).
             paper = [r for r in m2 if r["strategy"] == "paper" and r["n"] == n]
+            if not paper:
+                paper_ns = [r["n"] for r in m2 if r["strategy"] == "paper"]
+                paper = [r for r in m2 if r["strategy"] == "paper" and paper_ns and r["n"] == max(paper_ns)]
             if st != "paper" and paper:
                 entry["vs_paper"] = stats.speedup(_censored(paper, crit, unit), pooled)
             per_demo = {}
@@ -886,6 +893,9 @@ def report(p: ConvergencePreset, results: dict) -> str:
                 lines.append(row)
         if crit in a.get("seed0", {}):
             lines.append(f"the paper's one-seed protocol (seed 0): {a['seed0'][crit]['counts']}")
+    if results.get("curriculum"):
+        lines.append("\n## the reverse-then-forward curriculum (median over seeds)")
+        lines += curriculum_lines(results["curriculum"])
     if "winjax" not in results:  # a partial file: the run was cut before its last group ended
         lines.append(f"\npartial results: settings done {len(results.get('settings_done', []))}")
         return "\n".join(lines)
@@ -1076,6 +1086,7 @@ def run(
     results["analysis_updates"] = analyse(p, times, "updates")
     results["curves"] = _setting_curves(w, p)
     results["demo_diagnostics"] = _demo_diagnostics(w)
+    results["curriculum"] = _curriculum(w)
     final_json = os.path.join(out_dir, f"convergence_{p.name}.json") if out_dir else None
     if final_json:
         # Written before the solo agent and the peers run, so one that fails or overruns loses
@@ -1243,6 +1254,57 @@ def _demo_diagnostics(w: dict) -> dict:
             for k in keys:
                 d[k].append(r.get(k))
     return out
+
+
+def _curriculum(w: dict) -> dict:
+    """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
+    of the demo walked back (median and quartiles), success from the frontier, the share of the
+    seeds in the forward phase, and p_k. Empty without the strategy."""
+    lengths = w.get("demo_starts")
+    rows: dict[str, dict[int, list[dict]]] = {}
+    for g in w["groups"]:
+        for r in g["update_rows"]:
+            setting, _ = w["agents"][g["agents"][r["seed"]]]
+            if setting.demo is None or "reset" not in setting.strategy.split("+"):
+                continue
+            rows.setdefault(setting.name, {}).setdefault(r["update"], []).append(r)
+    out = {}
+    for name, by_update in rows.items():
+        demo = next(s.demo for s in w["settings"] if s.name == name)
+        span = max(int(lengths[demo]) - 1, 1) if lengths is not None else None
+        d = {k: [] for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")}
+        d |= {"forward_share": [], "probability": [], "demo_steps": span}
+        for u in sorted(by_update):
+            rs = by_update[u]
+            back = np.asarray([r.get("reset_back") or 0 for r in rs], float)
+            frac = np.minimum(back / span, 1.0) if span else back
+            q = np.quantile(frac, [0.25, 0.5, 0.75])
+            d["update"].append(u)
+            d["frontier_q25"].append(float(q[0]))
+            d["frontier_q50"].append(float(q[1]))
+            d["frontier_q75"].append(float(q[2]))
+            d["frontier_rate"].append(float(np.mean([r.get("reset_frontier_rate") or 0.0 for r in rs])))
+            d["forward_share"].append(float(np.mean([(r.get("reset_forward") or -1) >= 0 for r in rs])))
+            d["probability"].append(float(np.mean([r.get("reset_probability") or 0.0 for r in rs])))
+        out[name] = d
+    return out
+
+
+def curriculum_lines(curriculum: dict) -> list[str]:
+    """The report's view of the curriculum: when the median seed's frontier reached the demo's first
+    state, and when half the seeds had begun the forward phase."""
+    lines = []
+    for name, d in sorted(curriculum.items()):
+        u = np.asarray(d["update"])
+        reached = u[np.asarray(d["frontier_q50"]) >= 1.0]
+        forward = u[np.asarray(d["forward_share"]) >= 0.5]
+        at = lambda x: f"update {int(x[0])}" if len(x) else "never"  # noqa: E731
+        last = d["frontier_q50"][-1] if d["frontier_q50"] else 0.0
+        lines.append(
+            f"  {name:<26} frontier at the demo's start: {at(reached)}; forward phase (half the seeds): "
+            f"{at(forward)}; median frontier at the end {last:.0%} of the demo"
+        )
+    return lines
 
 
 # ---------------------------------------------------------------------------------------------------

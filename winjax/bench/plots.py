@@ -187,6 +187,34 @@ def plot_diagnostics(results: dict, path: str) -> str | None:
     return path
 
 
+def plot_curriculum(results: dict, path: str) -> str | None:
+    """The reverse-then-forward curriculum per demonstration: how far back the frontier stands (the
+    median seed, with quartiles), success from the frontier, and the chance p_k that an episode starts
+    at it."""
+    cur = results.get("curriculum") or {}
+    if not cur:
+        return None
+    fig = Figure(figsize=(13, 3.6))
+    axes = fig.subplots(1, 3)
+    colors = matplotlib.colormaps["tab10"](np.arange(len(cur)) % 10)
+    for color, (name, d) in zip(colors, sorted(cur.items()), strict=True):
+        u = np.asarray(d["update"], float)
+        axes[0].plot(u, d["frontier_q50"], color=color, label=name)
+        axes[0].fill_between(u, d["frontier_q25"], d["frontier_q75"], color=color, alpha=0.15)
+        axes[1].plot(u, d["frontier_rate"], color=color)
+        axes[2].plot(u, d["probability"], color=color)
+    titles = ("frontier: fraction of the demo walked back", "success from the frontier", "p_k (start at it)")
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("update")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return path
+
+
 def plot_peers(results: dict, path: str) -> str | None:
     """Success rate of winjax's M1 agents, brax's PPO and PyBullet + SB3 against env steps and against
     wall-clock seconds (winjax and brax from their start, compile included; PyBullet's training clock)."""
@@ -236,6 +264,7 @@ def plot_all(results: dict, out_dir: str, name: str) -> list[str]:
         (plot_per_demo, "per_demo"),
         (plot_speedup_vs_n, "speedup_vs_n"),
         (plot_diagnostics, "demo_diagnostics"),
+        (plot_curriculum, "curriculum"),
     ):
         p = fn(results, os.path.join(out_dir, f"convergence_{name}_{suffix}.png"))
         if p:
