@@ -8,7 +8,16 @@ import dataclasses
 import os
 import sys
 
-PRESET_NAMES = ("cpu-quick", "cpu", "paper", "full", "strategies", "paper-task", "paper-task-strategies")
+PRESET_NAMES = (
+    "cpu-quick",
+    "cpu",
+    "paper",
+    "full",
+    "strategies",
+    "paper-task",
+    "paper-task-strategies",
+    "paper-task-fidelity",
+)
 
 
 def add_parser(sub) -> None:

@@ -347,6 +347,21 @@ def _paper_task_strategies() -> ConvergencePreset:
     )
 
 
+def _paper_task_fidelity() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task-fidelity",
+        "the paper's batch shape on the paper's task (one env x 4000 steps an epoch, Spinning Up's PPO): "
+        "M1 and M2 with each of the ten demonstrations (N = 20), 5 seeds each, reward against epoch",
+        ppo=PPOConfig.paper(num_updates=150),
+        hp=HParams.paper(),
+        criteria=Criteria(eval_every=10, eval_episodes=8, patience=2),
+        seeds=5,
+        budget_updates=150,
+        budget_minutes=6.0,
+        max_agents=55,
+    )
+
+
 PRESETS = {
     "cpu-quick": _cpu_quick,
     "cpu": _cpu,
@@ -355,6 +370,7 @@ PRESETS = {
     "strategies": _strategies,
     "paper-task": _paper_task,
     "paper-task-strategies": _paper_task_strategies,
+    "paper-task-fidelity": _paper_task_fidelity,
 }
 
 
