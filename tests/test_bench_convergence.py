@@ -285,3 +285,37 @@ def test_peer_ratio_on_synthetic_results():
     assert convergence.peer_ratio({**r, "brax": {"skipped": "no brax"}}, "brax") is None
     never = {"setting": "M1", "seed": 3, "times": {"success": {"reached": False}}}
     assert convergence.peer_ratio({"base_seed": 3, "agents": [never], "brax": r["brax"]}, "brax") is None
+
+
+@pytest.fixture(scope="module")
+def paper_task(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper_task")
+    p = convergence.preset("paper-task-cpu")
+    results = convergence.run(p, str(out), seed=0, progress=False, peers=False, log=lambda line: None)
+    return p, results, out
+
+
+def test_paper_task_cpu_runs_the_papers_task_with_both_strategies_in_one_program(paper_task):
+    p, r, out = paper_task
+    assert p.env.observation == "paper" and p.env.shaping_window_to_target == 0.0
+    names = {a["setting"] for a in r["agents"]}
+    assert names == {"M1", "M2 d0 N2", "M2 d1 N2", "M2 d0 N4 reset", "M2 d1 N4 reset"}
+    assert len(r["agents"]) == 10 and len(r["winjax"]["groups"]) == 1
+    assert r["winjax"]["groups"][0]["strategy"] == "paper+reset"
+    # The curriculum is compared with the paper's strategy at the paper's N, and with M1.
+    strat = r["analysis"]["strategies"]["success"]
+    assert "vs_paper" in strat["reset N4"] and "vs_M1" in strat["paper N2"]
+    assert set(r["analysis"]["seed0"]["success"]["verdicts"]) == names - {"M1"}
+
+
+def test_paper_task_cpu_records_the_curriculum(paper_task):
+    p, r, out = paper_task
+    cur = r["curriculum"]
+    assert set(cur) == {"M2 d0 N4 reset", "M2 d1 N4 reset"}
+    for d in cur.values():
+        assert d["update"] == list(range(p.budget_updates)) and d["demo_steps"] > 5000
+        assert all(0.0 <= q <= 1.0 for q in d["frontier_q50"])
+        assert d["probability"][0] == pytest.approx(0.9)  # reset_fraction while moving back
+    assert os.path.getsize(os.path.join(out, "convergence_paper-task-cpu_curriculum.png")) > 10_000
+    text = convergence.report(p, r)
+    assert "reverse-then-forward curriculum" in text and "M2 d1 N4 reset" in text

@@ -362,6 +362,29 @@ def _paper_task_fidelity() -> ConvergencePreset:
     )
 
 
+def _paper_task_cpu() -> ConvergencePreset:
+    # Every code path of the paper-task presets in about a minute on a 2-core CPU (run in CI):
+    # the paper's observation and rewards, the paper's strategy and the curriculum with its horizon.
+    # Episodes are cut to 60 steps so that some end; it converges nothing.
+    return _paper_task_preset(
+        "paper-task-cpu",
+        "the paper-task pipeline on a 2-core CPU: 2 seeds x {M1, 2 demos x (paper N2, curriculum N4)}",
+        env=EnvConfig.paper(backend="c", max_steps=60),
+        ppo=PPOConfig(
+            num_envs=4, unroll_length=8, num_minibatches=2, num_epochs=2, num_updates=4, demo_slot=16
+        ),
+        hp=_gpu_hp(gamma=0.99, reset_fraction=0.9, reset_min_episodes=1, reset_step=320, reset_horizon=20),
+        criteria=Criteria(eval_every=2, eval_episodes=2, patience=1),
+        seeds=2,
+        demos=(0, 1),
+        n_values=(2,),
+        budget_updates=4,
+        max_agents=10,
+        strategies=("paper", "reset"),
+        strategy_n=(("reset", 4),),
+    )
+
+
 PRESETS = {
     "cpu-quick": _cpu_quick,
     "cpu": _cpu,
@@ -371,6 +394,7 @@ PRESETS = {
     "paper-task": _paper_task,
     "paper-task-strategies": _paper_task_strategies,
     "paper-task-fidelity": _paper_task_fidelity,
+    "paper-task-cpu": _paper_task_cpu,
 }
 
 
