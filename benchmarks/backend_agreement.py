@@ -10,14 +10,14 @@ Two workloads, each stepped through winjax's own `reset`/`step` on every backend
 
 MJX Warp runs on a CPU too (warp-lang's CPU device; slowly): put warp-lang and mujoco-warp on the path.
 
-    python benchmarks/backend_agreement.py --envs 32 --noise 0.3 --out benchmarks/results/agree.json
+    python benchmarks/backend_agreement.py --envs 32 --noise 0.3 --out runs/agree.json
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
 import importlib.util
+import os
 import sys
 import time
 
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
         default=None,
         help="MJX JAX's narrow-phase pairs per geom-type group (SceneConfig.mjx_max_geom_pairs; -1: all)",
     )
-    ap.add_argument("--out", default=None, help="JSON path (default: none)")
+    ap.add_argument("--out", default=os.path.join("runs", "backend_agreement.json"), help="JSON results path")
     args = ap.parse_args(argv)
 
     from winjax.runtime import prepare_jax_runtime
@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     import jax.numpy as jnp
 
     from winjax.bench.convergence import warp_sized_for, write_json
-    from winjax.bench.provenance import device_name, versions
+    from winjax.bench.provenance import stamp
     from winjax.env import EnvConfig, make_env, step
     from winjax.env.scripted import joint_waypoints, waypoint_actions
     from winjax.scene import SceneConfig
@@ -135,18 +135,14 @@ def main(argv=None) -> int:
             )
         rows[name] = row
         print(name, row, flush=True)
-    if args.out:
-        write_json(
-            args.out,
-            dict(
-                benchmark="backend_agreement",
-                date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-                device=device_name(),
-                versions=versions(),
-                config=dict(vars(args), plan_steps=int(plan.shape[0])),
-                backends=rows,
-            ),
-        )
+    write_json(
+        args.out,
+        dict(
+            **stamp("backend_agreement"),
+            config=dict(vars(args), plan_steps=int(plan.shape[0])),
+            backends=rows,
+        ),
+    )
     return 0
 
 

@@ -8,21 +8,20 @@ Compares, on the same model and machine:
 Usage:
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 1024 4096 16384
-Prints a table and writes JSON (device, versions, config, date) to --out.
+Prints a table and writes a result (`winjax.bench.provenance`) to --out (default runs/env_throughput.json).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-# Before JAX starts: the legacy XLA:CPU fusion route keeps MJX usable on a CPU (see benchmarks/README.md).
+# Before JAX starts: the legacy XLA:CPU fusion route keeps MJX usable on a CPU (docs/findings.md).
 if "--xla-default" not in sys.argv:
     from winjax.runtime import prepare_jax_runtime
 
@@ -31,7 +30,7 @@ if "--xla-default" not in sys.argv:
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from winjax.bench.provenance import versions  # noqa: E402, F401  (re-exported to the other scripts)
+from winjax.bench import provenance  # noqa: E402
 
 
 def device_info() -> dict:
@@ -45,11 +44,14 @@ def device_info() -> dict:
     }
 
 
+def stamped(benchmark: str, **payload) -> dict:
+    """A result of the one schema: provenance, the device in detail, then ``payload``."""
+    return {**provenance.stamp(benchmark), "device_detail": device_info(), **payload}
+
+
 def save_result(path: str, result: dict) -> None:
-    """Writes a benchmark's result JSON, making its folder if needed."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(result, f, indent=2)
+    """Writes a result whole or not at all (`winjax.bench.provenance.write_result`)."""
+    provenance.write_result(path, result)
 
 
 def time_fn(fn, *args, reps: int):
@@ -272,7 +274,7 @@ def main(argv=None):
         help="bare mjx.step from the idle keyframe and/or on winjax's replayed workload",
     )
     p.add_argument("--xla-default", action="store_true", help="keep XLA's default CPU fusion emitters")
-    p.add_argument("--out", default=None, help="JSON results path")
+    p.add_argument("--out", default=provenance.default_out("env_throughput.json"), help="JSON results path")
     args = p.parse_args(argv)
 
     from winjax.env import EnvConfig, make_env
@@ -341,12 +343,9 @@ def main(argv=None):
             flush=True,
         )
 
-    result = {
-        "benchmark": "env_throughput",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "device": device_info(),
-        "versions": versions(),
-        "config": {
+    result = stamped(
+        "env_throughput",
+        config={
             "backend": env.backend,
             "c_callback": getattr(env.physics, "callback", None),
             "impl": args.impl,
@@ -357,10 +356,9 @@ def main(argv=None):
             "solver_iterations": env.scene.config.solver_iterations,
             "ls_iterations": env.scene.config.solver_ls_iterations,
         },
-        "rows": rows,
-    }
-    if args.out:
-        save_result(args.out, result)
+        rows=rows,
+    )
+    save_result(args.out, result)
     return result
 
 

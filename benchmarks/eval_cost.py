@@ -14,11 +14,11 @@ Each program is compiled apart (``.lower().compile()``) and timed as the best of
 With ``--calls N`` the eval program alone is called N times back to back, then N times with a
 training update of every agent before each call (the driver's pattern), and every call's time is
 kept: MJX Warp's default graph mode replays a captured CUDA graph only for the buffer addresses it
-was captured with. Prints ms per step and writes JSON (device,
-versions, config, date) to ``--out``.
+was captured with. Prints ms per step and writes a result (`winjax.bench.provenance`:
+provenance, config, rows) to ``--out``.
 
 Usage:
-  python benchmarks/eval_cost.py --agents 110 --graph-modes WARP WARP_STAGED --out results/eval_cost.json
+  python benchmarks/eval_cost.py --agents 110 --graph-modes WARP WARP_STAGED --out runs/eval_cost.json
   python benchmarks/eval_cost.py --impl jax --agents 2 --episodes 2 --steps 4   # a CPU smoke run
 """
 
@@ -38,7 +38,7 @@ prepare_jax_runtime()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-from env_throughput import device_info, save_result, versions  # noqa: E402
+from env_throughput import save_result, stamped  # noqa: E402
 
 
 def best_of(compiled, args, reps: int) -> float:
@@ -165,7 +165,7 @@ def main(argv=None):
     ap.add_argument(
         "--graph-modes", nargs="+", default=["default"], help="warp graph modes ('default': MJX's)"
     )
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=os.path.join("runs", "eval_cost.json"), help="JSON results path")
     args = ap.parse_args(argv)
 
     from winjax.bench.convergence import preset
@@ -190,26 +190,16 @@ def main(argv=None):
         for name, v in row.items():
             if name.startswith("eval_calls"):
                 print(f"graph mode {mode}: {name} s  {[round(x, 3) for x in v['call_s']]}", flush=True)
-        if args.out:
-            save_result(
-                args.out,
-                {
-                    "benchmark": "eval_cost",
-                    "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-                    "device": device_info(),
-                    "versions": versions(),
-                    "config": {
-                        "preset": p.name,
-                        "impl": p.env.mjx_impl,
-                        "agents": args.agents,
-                        "episodes": args.episodes,
-                        "steps": args.steps,
-                        "reps": args.reps,
-                        "calls": args.calls,
-                    },
-                    "rows": rows,
-                },
-            )
+        config = {
+            "preset": p.name,
+            "impl": p.env.mjx_impl,
+            "agents": args.agents,
+            "episodes": args.episodes,
+            "steps": args.steps,
+            "reps": args.reps,
+            "calls": args.calls,
+        }
+        save_result(args.out, stamped("eval_cost", config=config, rows=rows))
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ prepare_jax_runtime()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-from env_throughput import device_info, save_result, versions  # noqa: E402
+from env_throughput import device_info, save_result, stamped  # noqa: E402
 
 from winjax.bench.convergence import warp_sized_for  # noqa: E402
 
@@ -218,8 +218,7 @@ def default_out(p, impl: str, n: int) -> str:
     kind = d.platform if d.platform == "cpu" else getattr(d, "device_kind", d.platform)
     kind = "".join(c if c.isalnum() else "-" for c in kind.lower()).strip("-")
     backend = p.env.backend + (f"_{impl}" if p.env.backend == "mjx" else "")
-    here = os.path.dirname(os.path.abspath(__file__))
-    return os.path.join(here, "results", f"scaling_{p.name}_{backend}_{kind}_x{n}.json")
+    return os.path.join("runs", f"scaling_{p.name}_{backend}_{kind}_x{n}.json")
 
 
 def main(argv=None) -> dict:
@@ -238,7 +237,7 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--out",
         default=None,
-        help="JSON path (default: results/scaling_<preset>_<backend>_<device>_x<n>.json)",
+        help="JSON path (default: runs/scaling_<preset>_<backend>_<device>_x<n>.json)",
     )
     args = ap.parse_args(argv)
 
@@ -246,12 +245,9 @@ def main(argv=None) -> dict:
     counts = device_counts(args.max_devices, args.devices)
     total_seeds = args.seeds_per_device * max(counts)
     out = args.out or default_out(p, args.impl, max(counts))
-    result = {
-        "benchmark": "scaling",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "device": device_info(),
-        "versions": versions(),
-        "config": {
+    result = stamped(
+        "scaling",
+        config={
             "preset": p.name,
             "backend": p.env.backend,
             "impl": args.impl,
@@ -268,8 +264,8 @@ def main(argv=None) -> dict:
             "run": dataclasses.asdict(p.run),
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
         },
-        "rows": [],
-    }
+        rows=[],
+    )
     print(
         f"scaling: {p.name} preset, {p.env.backend} backend, devices {counts} of {jax.device_count()} "
         f"({device_info()['device_kind']}), modes {args.modes}; JSON to {out}",

@@ -13,8 +13,9 @@ and XLA's own estimate of the PPO program's memory (``compiled.memory_analysis()
 
 Usage:
   python benchmarks/train_throughput.py --backend c --num-envs 16 64
-  python benchmarks/train_throughput.py --backend mjx --num-envs 4096 16384 --out benchmarks/results/train_mjx.json
-Prints a table and writes JSON (device, versions, config, date) to --out.
+  python benchmarks/train_throughput.py --backend mjx --num-envs 4096 16384 --out runs/train_mjx.json
+Prints a table and writes a result (`winjax.bench.provenance`) to --out (default runs/train_throughput.json),
+rewritten after every row.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from winjax.runtime import prepare_jax_runtime  # noqa: E402  (imports no JAX)
 prepare_jax_runtime()
 
 import jax  # noqa: E402
-from env_throughput import device_info, save_result, versions  # noqa: E402
+from env_throughput import save_result, stamped  # noqa: E402
 
 
 def peak_bytes() -> int | None:
@@ -188,12 +189,9 @@ def run(args) -> dict:
         )
 
     def summary(rows):
-        return {
-            "benchmark": "train_throughput",
-            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-            "device": device_info(),
-            "versions": versions(),
-            "config": {
+        return stamped(
+            "train_throughput",
+            config={
                 "backend": env.backend,
                 "impl": args.impl,
                 "warp_graph_mode": args.warp_graph_mode,
@@ -204,8 +202,8 @@ def run(args) -> dict:
                 "ppo": {k: v for k, v in dataclasses.asdict(config).items() if k != "num_envs"},
                 "xla_flags": os.environ.get("XLA_FLAGS", ""),
             },
-            "rows": rows,
-        }
+            rows=rows,
+        )
 
     hp = HParams.create()
     rows = []
@@ -249,9 +247,7 @@ def run(args) -> dict:
         if w["peak_bytes"]:
             line += f"  peak {w['peak_bytes'] / 2**30:.2f} GiB"
         print(line, flush=True)
-        result = summary(rows)
-        if args.out:
-            save_result(args.out, result)
+        save_result(args.out, summary(rows))
 
     return summary(rows)
 

@@ -16,7 +16,6 @@ there, the arm's posture: `winjax.env.diagnostics`); writes JSON with device, ve
 from __future__ import annotations
 
 import argparse
-import datetime
 import itertools
 import os
 import sys
@@ -54,7 +53,13 @@ def main(argv=None) -> int:
         help="EnvConfig.shaping_window_to_target [per metre] (default: EnvConfig.shaped()'s)",
     )
     ap.add_argument("--max-steps", type=int, default=200, help="episode time limit (control steps)")
-    ap.add_argument("--out", default=None, help="JSON path (default: none)")
+    ap.add_argument(
+        "--warp-njmax",
+        type=int,
+        default=None,
+        help="EnvConfig.warp_njmax, MJX Warp's constraint rows per world (default: winjax's)",
+    )
+    ap.add_argument("--out", default=os.path.join("runs", "tune_learner.json"), help="JSON results path")
     args = ap.parse_args(argv)
 
     from winjax.runtime import prepare_jax_runtime
@@ -64,7 +69,7 @@ def main(argv=None) -> int:
     import jax.numpy as jnp
 
     from winjax.bench.convergence import Criteria, eval_curves, warp_sized_for, write_json
-    from winjax.bench.provenance import device_name, versions
+    from winjax.bench.provenance import device_name, stamp
     from winjax.bench.stats import first_sustained
     from winjax.env import make_env
     from winjax.env.config import EnvConfig
@@ -84,6 +89,7 @@ def main(argv=None) -> int:
             for k, v in (
                 ("shaping_window_rotation", args.rotation_shaping),
                 ("shaping_window_to_target", args.target_shaping),
+                ("warp_njmax", args.warp_njmax),
             )
             if v is not None
         },
@@ -174,27 +180,24 @@ def main(argv=None) -> int:
         for j, (hit, a) in enumerate(zip(r["updates_to_success"], r["final_approach"], strict=True)):
             if hit is None:
                 print(f"  seed {j} never reached it; its final policy's closest approach: {a}")
-    if args.out:
-        write_json(
-            args.out,
-            dict(
-                date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-                device=device_name(),
-                versions=versions(),
-                config=dict(
-                    vars(args),
-                    env_steps_per_update=steps_per_update,
-                    env=env_cfg,  # write_json writes a dataclass as its dict
-                ),
-                eval_updates=updates,
-                compile_s=res.compile_s,
-                wall_s=clock[-1] if clock else None,
-                settings=rows,
-                criterion=f"success >= {crit.success_rate:g} on {crit.eval_episodes} fixed starts for "
-                f"{crit.patience} consecutive evals (every {crit.eval_every} updates)",
+    write_json(
+        args.out,
+        dict(
+            **stamp("tune_learner"),
+            config=dict(
+                vars(args),
+                env_steps_per_update=steps_per_update,
+                env=env_cfg,  # write_json writes a dataclass as its dict
             ),
-        )
-        print(f"wrote {os.path.abspath(args.out)}")
+            eval_updates=updates,
+            compile_s=res.compile_s,
+            wall_s=clock[-1] if clock else None,
+            settings=rows,
+            criterion=f"success >= {crit.success_rate:g} on {crit.eval_episodes} fixed starts for "
+            f"{crit.patience} consecutive evals (every {crit.eval_every} updates)",
+        ),
+    )
+    print(f"wrote {os.path.abspath(args.out)}")
     return 0
 
 

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from winjax.bench import cli, convergence
+from winjax.bench import cli, convergence, provenance
 
 
 @pytest.fixture(scope="module")
@@ -58,6 +58,8 @@ def test_results_carry_device_versions_config_and_criteria(quick, tmp_path):
     with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
         saved = json.load(f)
     assert saved["device"].startswith("CPU") and saved["versions"]["jax"]
+    provenance.check(saved)  # the one result schema: commit, command, ISO-UTC date...
+    assert saved["benchmark"] == "convergence" and saved["command"]
     assert saved["config"]["ppo"]["num_envs"] == p.ppo.num_envs
     assert saved["criteria"]["patience"] == p.criteria.patience
     assert [t["name"] for t in saved["criteria"]["thresholds"]] == ["success", "return>0", "return>2.97"]
@@ -109,14 +111,14 @@ def test_strategies_are_compared_with_m1_and_paper(quick):
 
 
 def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
-    """Strategies split over two calls: each file has its own M1, pooled as more seeds."""
+    """Strategies split over two runs: each file has its own M1, pooled as more seeds."""
     p, _, out, _ = quick
     with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
         saved = json.load(f)
     paths = []
     for seed, name in enumerate(("paper", "recompute+dapg")):
         part = dict(saved, agents=[a for a in saved["agents"] if a["demo"] is None or a["strategy"] == name])
-        part["base_seed"] = seed  # as `--seed` gives each call its own runs
+        part["base_seed"] = seed  # as `--seed` gives each run its own agents
         if name != "paper":  # as a run cut after its first group leaves it: times, no curves
             part = {k: v for k, v in part.items() if k not in ("curves", "winjax")}
         paths.append(str(tmp_path / f"{name}.json"))
@@ -131,6 +133,8 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     assert [s["strategies"] for s in merged["sources"]] == [["paper"], ["recompute+dapg"]]
     assert [s["partial"] for s in merged["sources"]] == [False, True]
     assert os.path.exists(tmp_path / "merged" / "convergence_cpu-quick.json") and merged["plots"]
+    with open(tmp_path / "merged" / "convergence_cpu-quick.json") as f:
+        provenance.check(json.load(f))
     assert "strategies (M2 runs pooled" in lines[-1]
     bad = dict(saved, criteria=dict(saved["criteria"], patience=9))
     with open(tmp_path / "bad.json", "w") as f:
@@ -227,6 +231,7 @@ def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monk
     assert saved["solo"]["seed"] == 7 and saved["base_seed"] == 7
     for key in ("device", "versions", "date", "criteria", "env"):
         assert saved[key]
+    provenance.check(saved)
     assert lines == [
         "solo agent (M1): compile 1.0s, kernel build 0.0s, 5 env steps/s; success after {'reached': False}"
     ]

@@ -36,7 +36,7 @@ def test_tiny_run_on_two_host_devices_writes_rows(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
-    assert data["benchmark"] == "scaling" and data["device"]["device_count"] == 2
+    assert data["benchmark"] == "scaling" and data["device_detail"]["device_count"] == 2
     assert data["versions"]["jax"] and data["date"] and data["config"]["preset"] == "tiny"
     weak, seeds = data["rows"]
     assert (weak["mode"], weak["devices"], weak["num_envs"], weak["envs_per_device"]) == ("weak", 2, 8, 4)

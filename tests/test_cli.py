@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from winjax import cli
+from winjax.bench import provenance
 from winjax.ppo.presets import apply_overrides, preset
 
 
@@ -193,7 +194,8 @@ def test_bench_train_measures_and_writes_json(tmp_path, capsys):
         saved = json.load(f)
     row = saved["rows"][0]
     assert row["num_envs"] == 2 and row["winjax_ppo"]["env_steps_per_s"] > 0 and row["ppo_over_rollout"] > 0
-    assert saved["device"]["platform"] == "cpu" and saved["config"]["ppo"]["unroll_length"] == 2
+    assert saved["device_detail"]["platform"] == "cpu" and saved["config"]["ppo"]["unroll_length"] == 2
+    provenance.check(saved, out)  # the one result schema
     assert "winjax PPO" in capsys.readouterr().out
 
 

@@ -47,14 +47,21 @@ def cmd_bench_env(args) -> int:
         "--batch",
         *map(str, args.batch),
     ]
-    if args.out:
-        argv += ["--out", args.out]
-    env_throughput.main(argv)
+    env_throughput.main([*argv, "--out", args.out])
     return 0
 
 
 def cmd_bench_train(args) -> int:
     _benchmark("train_throughput").run(args)
+    return 0
+
+
+def cmd_bench_publish(args) -> int:
+    from winjax.bench.provenance import publish
+
+    entry = publish(args.result, args.id, folder=args.folder, replace=args.replace)
+    plots = f" and {len(entry['plots'])} plots" if entry.get("plots") else ""
+    print(f"published {args.result} as {args.folder}/{entry['file']}{plots}; cite it from docs/")
     return 0
 
 
@@ -89,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--impl", choices=("jax", "warp"), default="jax", help="MJX implementation")
     be.add_argument("--batch", type=int, nargs="+", default=[16, 64], help="batch sizes, a row each")
     be.add_argument("--steps", type=int, default=100, help="control steps per timed call")
-    be.add_argument("--out", default=None, help="JSON results path")
+    be.add_argument("--out", default=os.path.join("runs", "env_throughput.json"), help="JSON results path")
     be.set_defaults(fn=cmd_bench_env)
 
     from winjax.bench.throughput_args import add_train_throughput_arguments
@@ -100,6 +107,19 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_train_throughput_arguments(bt).set_defaults(fn=cmd_bench_train)
+
+    from winjax.bench.provenance import RESULTS_DIR
+
+    bp = bsub.add_parser(
+        "publish",
+        help="copy a result (and its plots) into benchmarks/results and list it in the index",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    bp.add_argument("result", help="a result JSON a benchmark wrote (under runs/ by default)")
+    bp.add_argument("id", help="the published name: lower-case words joined by '_', e.g. full_shaped_h100")
+    bp.add_argument("--folder", default=RESULTS_DIR, help="where published results live")
+    bp.add_argument("--replace", action="store_true", help="supersede a result already published as id")
+    bp.set_defaults(fn=cmd_bench_publish)
 
     from winjax.bench.cli import add_parser as add_convergence_subcommand
 

@@ -8,6 +8,8 @@ import dataclasses
 import os
 import sys
 
+from winjax.bench.provenance import RUNS_DIR
+
 PRESET_NAMES = ("cpu-quick", "cpu", "paper", "full", "strategies")
 
 
@@ -20,7 +22,11 @@ def add_parser(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     c.add_argument("--preset", default="cpu-quick", choices=PRESET_NAMES, help="benchmark set-up")
-    c.add_argument("--out", default=os.path.join("benchmarks", "results"), help="folder for JSON and plots")
+    c.add_argument(
+        "--out",
+        default=RUNS_DIR,
+        help="folder for JSON and plots (publishing one is a copy into benchmarks/results, see there)",
+    )
     c.add_argument("--seed", type=int, default=0, help="base PRNG seed")
     c.add_argument("--seeds", type=int, default=None, help="runs per setting (default: the preset's)")
     c.add_argument(
@@ -86,7 +92,7 @@ def add_parser(sub) -> None:
         metavar="JSON",
         default=None,
         help="runs nothing: pools the result files of several runs of one preset (e.g. its strategies "
-        "split over calls) into one analysis, report and plots under --out",
+        "split over several processes) into one analysis, report and plots under --out",
     )
     c.add_argument(
         "--report",

@@ -1,4 +1,4 @@
-"""Wall-clock to convergence: the seed paper's experiment (M1 against ten M2 agents) with many seeds.
+"""Wall-clock to convergence: the paper's experiment (M1 against ten M2 agents) with many seeds.
 
 Every agent (a setting — M1, or M2 with demonstration d and N demo updates — times a seed) is one
 slice of a vmapped driver run (`winjax.ppo.driver.train`): a whole group of agents is one compiled
@@ -13,7 +13,6 @@ run in the same process, after winjax, on the same machine.
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import math
 import os
@@ -22,8 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from winjax.bench import stats
-from winjax.bench.provenance import device_name, versions
+from winjax.bench import provenance, stats
 from winjax.env.config import EnvConfig
 from winjax.ppo.config import HParams, PPOConfig
 
@@ -70,7 +68,7 @@ class Criteria:
 @dataclasses.dataclass(frozen=True)
 class Setting:
     """One arm of the experiment: M1 (``demo`` None) or M2 with demonstration ``demo``, N updates and a
-    demo strategy (`winjax.ppo.demo.STRATEGIES`; ``paper`` is the seed paper's method)."""
+    demo strategy (`winjax.ppo.demo.STRATEGIES`; ``paper`` is the paper's method)."""
 
     demo: int | None
     n: int
@@ -270,7 +268,7 @@ def _full() -> ConvergencePreset:
 def _strategies() -> ConvergencePreset:
     return _gpu_preset(
         "strategies",
-        "issue 7: the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
+        "the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
         "5 seeds x ten demonstrations, N = 20",
         seeds=5,
         max_agents=255,  # one program: M1 and the five strategies x ten demos x 5 seeds
@@ -741,7 +739,7 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
 
 
 def run_pybullet(p: ConvergencePreset, log=print) -> dict:
-    """The seed's own stack (PyBullet + Stable-Baselines3 PPO) on this CPU, if installed (extra ``peers``)."""
+    """The paper's own stack (PyBullet + Stable-Baselines3 PPO) on this CPU, if installed (extra ``peers``)."""
     try:
         from winjax.bench import pybullet_peer
     except ImportError as e:
@@ -879,23 +877,9 @@ def peer_ratio(results: dict, peer: str) -> dict | None:
     return {"ratio": x, "lower_bound": bound, "winjax_s": mine, "peer_s": theirs, "text": text}
 
 
-def _json_default(x):
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if dataclasses.is_dataclass(x):
-        return dataclasses.asdict(x)
-    return str(x)
-
-
 def write_json(path: str, data: dict) -> None:
-    """Written whole or not at all (a temporary file renamed into place)."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1, default=_json_default, allow_nan=False)
-    os.replace(tmp, path)
+    """Written whole or not at all, in the one result schema (`winjax.bench.provenance.write_result`)."""
+    provenance.write_result(path, data)
 
 
 def _finite(x):
@@ -912,12 +896,10 @@ def _finite(x):
 
 
 def _provenance(p: ConvergencePreset, seed: int) -> dict:
-    """What every results file starts with: preset, date, device, versions, base seed and criteria."""
+    """What every results file starts with: provenance, preset, base seed and criteria."""
     return {
+        **provenance.stamp("convergence"),
         "preset": p.name,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "device": device_name(),
-        "versions": versions(),
         "base_seed": seed,
         "criteria": dict(
             dataclasses.asdict(p.criteria),
@@ -1278,11 +1260,10 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
         for name, d in (r.get("demo_diagnostics") or {}).items():
             diagnostics.setdefault(name, d)
     results = {
+        **provenance.stamp("convergence", device=" / ".join(sorted(devices))),
+        "versions": first["versions"],
         "preset": first["preset"],
         "description": first["description"] + f" (merged from {len(loaded)} runs)",
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "device": " / ".join(sorted(devices)),
-        "versions": first["versions"],
         "config": dict(first["config"], strategies=list(p.strategies)),
         "criteria": first["criteria"],
         "sources": [

@@ -1,6 +1,6 @@
-"""The seed paper's own stack as a peer: the window task in PyBullet, trained by Stable-Baselines3 PPO on a CPU.
+"""The paper's own stack as a peer: the window task in PyBullet, trained by Stable-Baselines3 PPO on a CPU.
 
-The seed paper built its construction site in PyBullet and trained PPO on a CPU. This module rebuilds that
+The paper built its construction site in PyBullet and trained PPO on a CPU. This module rebuilds that
 stack around winjax's task definition (``winjax/env/config.py``, ``winjax/env/core.py``), so a convergence
 benchmark can set the two side by side on the same machine:
 
@@ -14,15 +14,15 @@ benchmark can set the two side by side on the same machine:
 Usage (needs the ``peers`` extra: ``pip install -e .[peers]``, a CPU torch first)::
 
   python -m winjax.bench.pybullet_peer --budget-s 600 --eval-every 10000 \\
-      --out benchmarks/results/peer_pybullet_sb3_cpu_2core.json
+      --out runs/peer_pybullet_sb3.json
 
-The module imports neither JAX nor winjax: winjax's numbers are copied below and a test checks them.
+The module imports neither JAX nor winjax's task (only its result writer): winjax's numbers are copied
+below and a test checks them.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -34,7 +34,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from winjax.bench.provenance import versions as _versions
+from winjax.bench import provenance
 
 # --- winjax's task numbers (winjax/scene/config.py, winjax/env/config.py); tests check they agree ----------
 IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
@@ -410,7 +410,7 @@ def evaluate(policy_fn, env: PyBulletWindowEnv, episodes: int, seed_base: int = 
 
 
 def versions() -> dict:
-    return _versions(("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"))
+    return provenance.versions(("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"))
 
 
 def device_info(note: str | None = None) -> dict:
@@ -628,14 +628,11 @@ def train(
 
 
 def save_json(path: str, result: dict) -> None:
-    """Writes ``result`` atomically (a temporary file in the same folder, then ``os.replace``)."""
-    path = os.path.abspath(path)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(result, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
+    """Writes ``result`` in the one result schema (`winjax.bench.provenance`), whole or not at all."""
+    d = result["device"]
+    stamp = provenance.stamp("pybullet_peer", device=f"CPU ({d['cpu_count']} cores, {d['processor']})")
+    stamp["versions"] = {**stamp["versions"], **result["versions"]}
+    provenance.write_result(path, {**result, "device_detail": d, **stamp})
 
 
 def main(argv=None) -> dict:
@@ -654,7 +651,9 @@ def main(argv=None) -> dict:
     )
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1 beat 2 on the 2-core CPU)")
     ap.add_argument("--note", default=None, help="stored with the device, e.g. 'shared CPU'")
-    ap.add_argument("--out", default=None, help="JSON file to write")
+    ap.add_argument(
+        "--out", default=os.path.join("runs", "peer_pybullet_sb3.json"), help="JSON file to write"
+    )
     args = ap.parse_args(argv)
 
     res = train(
@@ -690,9 +689,8 @@ def main(argv=None) -> dict:
         )
     else:
         print(f"  threshold not reached: censored at the budget ({args.budget_s:.0f} s)")
-    if args.out:
-        save_json(args.out, res)
-        print(f"  wrote {args.out}")
+    save_json(args.out, res)
+    print(f"  wrote {args.out}")
     return res
 
 

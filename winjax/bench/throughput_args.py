@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 
 def add_train_throughput_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -21,5 +22,9 @@ def add_train_throughput_arguments(p: argparse.ArgumentParser) -> argparse.Argum
     p.add_argument("--no-rollout", action="store_true", help="skip rollout alone")
     p.add_argument("--contacts-per-env", type=int, default=24, help="MJX Warp contact buffer per env")
     p.add_argument("--warp-graph-mode", default=None, help="EnvConfig.warp_graph_mode (None: MJX's choice)")
-    p.add_argument("--out", default=None, help="JSON results path (rewritten after every row)")
+    p.add_argument(
+        "--out",
+        default=os.path.join("runs", "train_throughput.json"),
+        help="JSON results path (rewritten after every row)",
+    )
     return p
