@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# The commands behind every published result (benchmarks/results/index.json), by device.
+#
+#   bash benchmarks/reproduce.sh cpu     # a 2-core x86-64 CPU: pip install -e ".[peers]" first
+#   bash benchmarks/reproduce.sh h100    # one H100: pip install -e ".[cuda]" first
+#   bash benchmarks/reproduce.sh h200    # one H200: pip install -e ".[cuda]" first
+#
+# Each command writes under runs/ (ignored by git). Publishing one is a deliberate copy:
+#   winjax bench publish runs/env_c_cpu.json env_c_cpu --replace
+# then cite the result from docs/ (tests/test_results.py checks both). A test also checks that every
+# published command is here, word for word.
+set -euo pipefail
+device=${1:?"which device: cpu, h100 or h200"}
+
+cpu() {
+  winjax bench convergence --preset cpu --seed 0 --pybullet-budget-s 900 --out runs/cpu_peers_shaped
+  python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
+  python benchmarks/env_throughput.py --backend mjx --impl jax --batch 64 --steps 20 --reps 5 --out runs/env_mjx_jax_cpu.json
+  python benchmarks/train_throughput.py --backend c --num-envs 16 64 --max-steps 200 --reps 4 --out runs/train_c_cpu.json
+  python benchmarks/backend_agreement.py --envs 32 --noise 0.3 --horizon 600 --backends c,jax --out runs/backend_agreement_cpu.json
+  # The learner under three shapings, 6 seeds each (same lane seeds)
+  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --out runs/tune_distance_shaped_cpu.json
+  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 1 --target-shaping 1 --out runs/tune_angle_shaped_cpu.json
+  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 1 --target-shaping 3 --out runs/tune_target3_shaped_cpu.json
+  # The episode time limit, 4 seeds each
+  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 4 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --max-steps 200 --out runs/tune_max_steps200_shaped_cpu.json
+  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 4 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --max-steps 300 --out runs/tune_max_steps300_shaped_cpu.json
+}
+
+h100() {
+  python benchmarks/convergence.py --preset strategies --budget-minutes 5 --no-peers --no-solo --out runs/strategies_shaped_h100
+  python benchmarks/convergence.py --preset full --budget-minutes 6 --no-solo --no-peers --out runs/full_shaped_h100
+  python benchmarks/convergence.py --preset paper --solo-only --seed 0 --out runs/solo_shaped_h100
+  python benchmarks/convergence.py --preset paper --impl jax --solo-only --with-brax --out runs/solo_brax_shaped_h100
+  python benchmarks/env_throughput.py --backend mjx --impl warp --batch 16384 65536 --out runs/env_mjx_warp_h100.json
+  python benchmarks/env_throughput.py --backend mjx --impl jax --batch 16384 --steps 50 --reps 3 --out runs/env_mjx_jax_h100.json
+  python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 65536 --reps 2 --no-rollout --no-brax --out runs/train_mjx_warp_h100.json
+  python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 4096 --out runs/train_mjx_warp_brax_h100.json
+  python benchmarks/eval_cost.py --agents 110 --episodes 32 --steps 200 --reps 1 --graph-modes default WARP_STAGED --out runs/eval_cost_h100.json
+  python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 256 --out runs/tune_njmax256_shaped_h100.json
+}
+
+h200() {
+  python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 --out runs/train_mjx_warp_brax_h200.json
+  python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 64 --out runs/tune_njmax64_shaped_h200.json
+}
+
+case "$device" in
+  cpu | h100 | h200) set -x; "$device" ;;
+  *) echo "reproduce.sh: unknown device '$device' (cpu, h100 or h200)" >&2; exit 2 ;;
+esac
