@@ -15,7 +15,7 @@ WARP_NJMAX = 256  # MJX Warp constraint rows per world when EnvConfig.warp_njmax
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """The window pickup-and-installation task (seed paper, section 4.1).
+    """The window pickup-and-installation task (the paper, section 4.1).
 
     Rewards follow the paper exactly: +1 when the window is picked up, +2 when it is installed, -1 when
     the arm collides with it, and ``step_penalty`` (-1/3000) on every other step. Dense shaping is
@@ -61,7 +61,7 @@ class EnvConfig:
     # term alone does not point to. The angle counts from the start, not from pickup: counted from
     # pickup, phi dropped by w_rot * ~pi/2 (the lying window) the moment the tool reached the window,
     # outweighing the pickup reward, and half the learners learned not to pick up
-    # (benchmarks/README.md, "What limits the learner").
+    # (docs/findings.md, "The learner stumbles on the installation").
     shaping_window_rotation: float = 0.0  # w_rot [reward per radian]
 
     # Start-state randomisation (uniform in +-range).
@@ -127,7 +127,7 @@ class EnvConfig:
         seeds within 400 updates (H100); with it, 5 of 6 on the CPU (median 160 updates). The seed
         that still failed aligned the window (0.3 degrees) but held it 14 cm short of the opening in
         another arm posture, though a contact-free joint path to the install pose exists from there; at
-        3 per metre all 6 seeds reached it (median 140; `benchmarks/README.md`, session 8)."""
+        3 per metre all 6 seeds reached it (median 140; docs/findings.md)."""
         base = dict(shaping_ee_to_window=1.0, shaping_window_to_target=3.0, shaping_window_rotation=1.0)
         base.update(overrides)
         return cls(**base)

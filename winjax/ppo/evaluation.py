@@ -115,10 +115,10 @@ def evaluate_seeds(
 def early_exit_default(env) -> bool:
     """Whether evals may stop early (a data-dependent ``lax.while_loop``) on this env and device.
 
-    Not for MJX Warp on a GPU, as a precaution: every GPU call since evals became ``while_loop`` calls
-    (5 of 5, H100 and H200) lost its machine before finishing, while the earlier runs, whose evals were
-    fixed-length scans of the same Warp step, ran to the end. The cause is not pinned down (a CUDA-graph
-    conditional around Warp's FFI call is one suspect); results are equal either way.
+    Not for MJX Warp on a GPU, as a precaution: GPU runs whose evals were ``while_loop`` loops around
+    Warp's step did not finish, while the same runs with fixed-length scans of that step did. The
+    cause is not pinned down (a CUDA-graph conditional around Warp's FFI call is one suspect); results
+    are equal either way.
     """
     # The built physics, not the config: ``backend="auto"`` becomes MJX on a GPU.
     warp = getattr(getattr(env, "physics", None), "impl", None) == "warp"
