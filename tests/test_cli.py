@@ -75,6 +75,32 @@ def test_help_shows_every_default(capsys):
     assert "the run's own eval starts (default: None)" in " ".join(capsys.readouterr().out.split())
 
 
+def test_train_keeps_a_compilation_cache_it_says_where_and_how_to_move(capsys, monkeypatch):
+    from winjax.runtime import compilation_cache_dir
+
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--compilation-cache DIR" in text and "$WINJAX_JAX_CACHE" in text and "'none'" in text
+    monkeypatch.setenv("WINJAX_JAX_CACHE", "/tmp/from-env")
+    assert compilation_cache_dir() == "/tmp/from-env" and compilation_cache_dir("/tmp/flag") == "/tmp/flag"
+    assert compilation_cache_dir("none") is None
+    monkeypatch.setenv("WINJAX_JAX_CACHE", "none")
+    assert compilation_cache_dir() is None
+    monkeypatch.delenv("WINJAX_JAX_CACHE")
+    assert compilation_cache_dir().endswith(os.path.join(".cache", "winjax", "jax"))
+
+
+def test_python_dash_m_winjax_is_the_winjax_command():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "winjax", "--help"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0 and "usage: " in proc.stdout and "train" in proc.stdout, proc.stderr
+
+
 def test_every_subcommand_help_lists_every_option_with_its_default():
     """Walks the whole ``winjax`` parser tree: each option has a help text, so --help shows its default."""
     import argparse

@@ -10,6 +10,9 @@ CPU_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
 # networks' orthogonal init, vmapped over agents) while the C backend's threads ran: single-threaded
 # Eigen ops avoid the shared pool. Costs little where the physics has threads of its own.
 CPU_EIGEN_FLAG = "--xla_cpu_multi_thread_eigen=false"
+# JAX's persistent compilation cache: a second run of the same program skips most of its compile.
+JAX_CACHE_VAR = "WINJAX_JAX_CACHE"
+JAX_CACHE_DEFAULT = os.path.join("~", ".cache", "winjax", "jax")
 
 
 def has_gpu_jax() -> bool:
@@ -36,3 +39,22 @@ def prepare_jax_runtime() -> None:
             flags = f"{flags} {CPU_EIGEN_FLAG}".strip()
         os.environ["XLA_FLAGS"] = flags
     os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def compilation_cache_dir(choice: str | None = None) -> str | None:
+    """The folder of JAX's persistent compilation cache: ``choice`` (a command's flag) if given, else
+    ``$WINJAX_JAX_CACHE``, else ``~/.cache/winjax/jax``; None (no cache) where that one says ``none``."""
+    path = choice if choice is not None else os.environ.get(JAX_CACHE_VAR) or JAX_CACHE_DEFAULT
+    return None if path.strip().lower() in ("", "none", "off") else os.path.expanduser(path)
+
+
+def enable_compilation_cache(choice: str | None = None) -> str | None:
+    """Turns JAX's persistent compilation cache on in `compilation_cache_dir` (unless that is None);
+    returns the folder."""
+    path = compilation_cache_dir(choice)
+    if path is not None:
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return path

@@ -56,6 +56,13 @@ def add_parsers(sub) -> None:
     )
     t.add_argument("--show", action="store_true", help="print the resolved settings and exit")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument(
+        "--compilation-cache",
+        default=None,
+        metavar="DIR",
+        help="JAX's persistent compilation cache, so a second run skips most of its compile; 'none' "
+        "turns it off; None: $WINJAX_JAX_CACHE, else ~/.cache/winjax/jax",
+    )
     t.set_defaults(fn=cmd_train)
 
     e = sub.add_parser("eval", help="evaluate a checkpoint's deterministic policy", formatter_class=fmt)
@@ -167,6 +174,9 @@ def cmd_train(args) -> int:
     from winjax.env import make_env
     from winjax.ppo.driver import Budget, StopCriteria, train
     from winjax.ppo.presets import describe
+    from winjax.runtime import enable_compilation_cache
+
+    enable_compilation_cache(args.compilation_cache)
 
     env = make_env(p.env)
     demos = None

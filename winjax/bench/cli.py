@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 
 from winjax.bench.provenance import RUNS_DIR
+from winjax.runtime import enable_compilation_cache
 
 PRESET_NAMES = ("cpu-quick", "cpu", "paper", "full", "strategies")
 
@@ -184,17 +184,6 @@ def resolve(args):
     return dataclasses.replace(p, **changes)
 
 
-def enable_compilation_cache() -> None:
-    """JAX's persistent compilation cache (``WINJAX_JAX_CACHE``, default ~/.cache/winjax/jax)."""
-    import jax
-
-    path = os.environ.get(
-        "WINJAX_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "winjax", "jax")
-    )
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
 def cmd_convergence(args) -> int:
     from winjax.bench.convergence import merge_results, report_file, run, run_solo_only
 
@@ -213,7 +202,7 @@ def cmd_convergence(args) -> int:
         log(report_file(args.report))
         return 0
     p = resolve(args)
-    enable_compilation_cache()
+    enable_compilation_cache()  # $WINJAX_JAX_CACHE, default ~/.cache/winjax/jax
     if args.solo_only:
         progress = not args.no_progress
         run_solo_only(p, args.out, seed=args.seed, progress=progress, log=log, brax=args.with_brax)
