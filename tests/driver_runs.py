@@ -1,4 +1,4 @@
-"""Driver runs shared by ``test_driver*.py`` and ``test_checkpoint*.py`` (each run once per session).
+"""Driver runs shared by ``test_driver*.py`` and ``test_checkpoint*.py`` (each run once per pytest run).
 
 A probe env, two vmapped seeds, three chunks of four updates: run straight through, and run with a
 Ctrl-C after the first chunk and then resumed. Every run compiles the same chunk program, which the

@@ -1,4 +1,4 @@
-"""Compiled PPO programs shared by the tests in ``test_ppo_*.py`` (each built once per session).
+"""Compiled PPO programs shared by the tests in ``test_ppo_*.py`` (each built once per pytest run).
 
 Compiles dominate test time on a small CPU, so the probes train as one vmapped program over a
 `ProbeBank` (one lane per probe and seed), and the M2 program reuses the M1 program's config and lanes.

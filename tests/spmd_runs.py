@@ -1,11 +1,11 @@
-"""The tiny run of ``driver_runs`` in subprocesses with other device layouts (each run once per session).
+"""The tiny run of ``driver_runs`` in subprocesses with other device layouts (each run once per pytest run).
 
 Device counts and ``jax.distributed`` must be set before JAX starts, hence subprocesses:
 
 * `two_devices`: one process, two forced host devices, envs split (``split="env"``) and seeds split
   (``split="seed"``);
 * `two_processes`: two processes on localhost (``jax.distributed.initialize`` through a loopback
-  coordinator), one CPU device each, the mesh spanning both; a first session stops after 8 updates and
+  coordinator), one CPU device each, the mesh spanning both; a first run stops after 8 updates and
   a second resumes it from the shared checkpoint to 12.
 
 Each result is ``{"history": ..., ...}`` as JSON, to compare with ``driver_runs.straight()``.

@@ -1,6 +1,6 @@
 """The recorder (headless), the scripted expert and the validator on a short demonstration.
 
-One short demo (about 550 control steps: a quick, skilled expert) is recorded once per session on the
+One short demo (about 550 control steps: a quick, skilled expert) is recorded once per pytest run on the
 C backend; the headless recorder fed its marker trajectory must reproduce it exactly, and the
 validator must accept it and reject tampered copies.
 """

@@ -1,7 +1,7 @@
 """Multi-process training: two processes on localhost (``jax.distributed`` over a loopback address,
 one CPU device each, the mesh spanning both) give the metrics of one process with two devices.
 
-The first session stops after 8 updates and a second resumes from the shared orbax checkpoint (each
+The first run stops after 8 updates and a second resumes from the shared orbax checkpoint (each
 process writing and reading its own shards); only process 0 writes the records.
 """
 
@@ -28,7 +28,7 @@ def test_two_processes_match_two_devices():
     two_devices = spmd_runs.two_devices()["env"]["history"]
     for r in results:  # both processes saw the whole (replicated) metrics
         assert_same_history(two_devices, r["history"])
-    # Process 0 wrote the records once (the resumed session appended to them).
+    # Process 0 wrote the records once (the resumed run appended to them).
     with open(os.path.join(out_dir, records.METRICS_JSON)) as f:
         saved = json.load(f)
     assert len(saved["history"]["updates"]) == 12 * runs.SEEDS

@@ -1159,7 +1159,7 @@ def _demo_diagnostics(w: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Results of several runs of one preset (e.g. its strategies split over GPU calls) as one analysis.
+# Results of several runs of one preset (e.g. its strategies split over several processes) as one analysis.
 
 _SAME_ACROSS_RUNS = ("preset", "criteria")
 _SAME_CONFIG = ("env", "hp", "seeds", "demos", "n_values", "budget_updates", "max_agents")

@@ -87,7 +87,7 @@ class Budget:
     Attributes:
         updates: total updates (None: ``PPOConfig.num_updates``).
         env_steps: total env steps per seed.
-        seconds: wall-clock seconds of training and evaluation, summed over resumed sessions.
+        seconds: wall-clock seconds of training and evaluation, summed over resumed runs.
     """
 
     updates: int | None = None
@@ -121,8 +121,8 @@ class RunResult:
         updates: updates done.
         env_steps: env steps per seed.
         out_dir: where files and checkpoints went (None: nowhere).
-        compile_s: seconds spent compiling the chunk and eval programs in this session.
-        wall_s: seconds of this session's training loop (compiles excluded).
+        compile_s: seconds spent compiling the chunk and eval programs in this process.
+        wall_s: seconds of this process's training loop (compiles excluded).
         eval_keys: key[E]: the eval start states' keys (``env.reset(eval_keys[e])``), fixed for the run;
             pass them to `winjax.ppo.evaluation.evaluate_seeds` to score a policy on the same starts.
     """
