@@ -83,6 +83,7 @@ def test_command_names_scripts_modules_and_console_scripts():
         "python benchmarks/x.py --a 'b c'"
     )
     assert provenance.command(["python", "-m", "winjax", "train"]) == "python -m winjax train"
+    assert provenance.command(["python3.12", "-c", "print(1)"]) == "python -c 'print(1)'"
     assert provenance.command(["/venv/bin/python", "/venv/bin/winjax", "bench"]) == "winjax bench"
 
 

@@ -92,7 +92,7 @@ def command(argv: list[str] | None = None) -> str:
         argv = argv[1:]
     if not argv:
         return "python"
-    if argv[0] == "-m":
+    if argv[0].startswith("-"):  # python -m NAME, python -c CODE, python -X... SCRIPT
         return shlex.join(["python", *argv])
     first = argv[0]
     if first.endswith(".py"):
@@ -229,7 +229,7 @@ def publish(source: str, result_id: str, folder: str = RESULTS_DIR, replace: boo
     index = read_index(folder)
     old = [e for e in index if e["id"] == result_id]
     if old and not replace:
-        raise ValueError(f"{result_id}: already published in {folder} (pass replace to supersede it)")
+        raise ValueError(f"{result_id}: already published in {folder} (--replace supersedes it)")
     for name in old[0].get("plots", []) if old else []:  # the superseded figures go with it
         os.remove(os.path.join(folder, name))
     entries = [e for e in index if e["id"] != result_id]
