@@ -21,7 +21,7 @@ cpu() {
   # The learner under three shapings, 6 seeds each (same lane seeds)
   python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --out runs/tune_distance_shaped_cpu.json
   python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 1 --target-shaping 1 --out runs/tune_angle_shaped_cpu.json
-  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 1 --target-shaping 3 --out runs/tune_target3_shaped_cpu.json
+  python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 1 --target-shaping 3 --out runs/tune_shaped_cpu.json
   # The episode time limit, 4 seeds each
   python benchmarks/tune_learner.py --backend c --updates 400 --seeds 4 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --max-steps 200 --out runs/tune_max_steps200_shaped_cpu.json
   python benchmarks/tune_learner.py --backend c --updates 400 --seeds 4 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --max-steps 300 --out runs/tune_max_steps300_shaped_cpu.json
