@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from winjax import cli
+from winjax.bench import provenance
 from winjax.ppo.presets import apply_overrides, preset
 
 
@@ -72,6 +73,32 @@ def test_help_shows_every_default(capsys):
     with pytest.raises(SystemExit):
         cli.main(["eval", "--help"])
     assert "the run's own eval starts (default: None)" in " ".join(capsys.readouterr().out.split())
+
+
+def test_train_keeps_a_compilation_cache_it_says_where_and_how_to_move(capsys, monkeypatch):
+    from winjax.runtime import compilation_cache_dir
+
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--compilation-cache DIR" in text and "$WINJAX_JAX_CACHE" in text and "'none'" in text
+    monkeypatch.setenv("WINJAX_JAX_CACHE", "/tmp/from-env")
+    assert compilation_cache_dir() == "/tmp/from-env" and compilation_cache_dir("/tmp/flag") == "/tmp/flag"
+    assert compilation_cache_dir("none") is None
+    monkeypatch.setenv("WINJAX_JAX_CACHE", "none")
+    assert compilation_cache_dir() is None
+    monkeypatch.delenv("WINJAX_JAX_CACHE")
+    assert compilation_cache_dir().endswith(os.path.join(".cache", "winjax", "jax"))
+
+
+def test_python_dash_m_winjax_is_the_winjax_command():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "winjax", "--help"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0 and "usage: " in proc.stdout and "train" in proc.stdout, proc.stderr
 
 
 def test_every_subcommand_help_lists_every_option_with_its_default():
@@ -193,7 +220,8 @@ def test_bench_train_measures_and_writes_json(tmp_path, capsys):
         saved = json.load(f)
     row = saved["rows"][0]
     assert row["num_envs"] == 2 and row["winjax_ppo"]["env_steps_per_s"] > 0 and row["ppo_over_rollout"] > 0
-    assert saved["device"]["platform"] == "cpu" and saved["config"]["ppo"]["unroll_length"] == 2
+    assert saved["device_detail"]["platform"] == "cpu" and saved["config"]["ppo"]["unroll_length"] == 2
+    provenance.check(saved, out)  # the one result schema
     assert "winjax PPO" in capsys.readouterr().out
 
 

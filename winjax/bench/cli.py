@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
+
+from winjax.bench.provenance import RUNS_DIR
+from winjax.runtime import enable_compilation_cache
 
 PRESET_NAMES = (
     "cpu-quick",
@@ -17,6 +19,7 @@ PRESET_NAMES = (
     "paper-task",
     "paper-task-strategies",
     "paper-task-fidelity",
+    "paper-task-cpu",
 )
 
 
@@ -29,7 +32,11 @@ def add_parser(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     c.add_argument("--preset", default="cpu-quick", choices=PRESET_NAMES, help="benchmark set-up")
-    c.add_argument("--out", default=os.path.join("benchmarks", "results"), help="folder for JSON and plots")
+    c.add_argument(
+        "--out",
+        default=RUNS_DIR,
+        help="folder for JSON and plots (publishing one is a copy into benchmarks/results, see there)",
+    )
     c.add_argument("--seed", type=int, default=0, help="base PRNG seed")
     c.add_argument("--seeds", type=int, default=None, help="runs per setting (default: the preset's)")
     c.add_argument(
@@ -95,7 +102,7 @@ def add_parser(sub) -> None:
         metavar="JSON",
         default=None,
         help="runs nothing: pools the result files of several runs of one preset (e.g. its strategies "
-        "split over calls) into one analysis, report and plots under --out",
+        "split over several processes) into one analysis, report and plots under --out",
     )
     c.add_argument(
         "--report",
@@ -187,17 +194,6 @@ def resolve(args):
     return dataclasses.replace(p, **changes)
 
 
-def enable_compilation_cache() -> None:
-    """JAX's persistent compilation cache (``WINJAX_JAX_CACHE``, default ~/.cache/winjax/jax)."""
-    import jax
-
-    path = os.environ.get(
-        "WINJAX_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "winjax", "jax")
-    )
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
 def cmd_convergence(args) -> int:
     from winjax.bench.convergence import merge_results, report_file, run, run_solo_only
 
@@ -216,7 +212,7 @@ def cmd_convergence(args) -> int:
         log(report_file(args.report))
         return 0
     p = resolve(args)
-    enable_compilation_cache()
+    enable_compilation_cache()  # $WINJAX_JAX_CACHE, default ~/.cache/winjax/jax
     if args.solo_only:
         progress = not args.no_progress
         run_solo_only(p, args.out, seed=args.seed, progress=progress, log=log, brax=args.with_brax)
