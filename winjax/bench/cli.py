@@ -7,20 +7,11 @@ import argparse
 import dataclasses
 import sys
 
+from winjax.bench.convergence import PRESETS
 from winjax.bench.provenance import RUNS_DIR
 from winjax.runtime import enable_compilation_cache
 
-PRESET_NAMES = (
-    "cpu-quick",
-    "cpu",
-    "paper",
-    "full",
-    "strategies",
-    "paper-task",
-    "paper-task-strategies",
-    "paper-task-fidelity",
-    "paper-task-cpu",
-)
+PRESET_NAMES = tuple(PRESETS)
 
 
 def add_parser(sub) -> None:
