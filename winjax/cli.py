@@ -116,15 +116,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from winjax.runtime import prepare_jax_runtime
-
-    prepare_jax_runtime()
+    """Runs one command: 0 on success, 2 for bad input (one line on stderr), 130 after a Ctrl-C."""
     try:
-        return args.fn(args)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"winjax: error: {e}", file=sys.stderr)
-        return 2
+        args = build_parser().parse_args(argv)
+        from winjax.runtime import prepare_jax_runtime
+
+        prepare_jax_runtime()
+        try:
+            return args.fn(args)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"winjax: error: {e}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        # Before a training loop has started (imports, env and demo loading), or a second Ctrl-C that
+        # aborted one: its newest complete checkpoint stays, and --resume continues from it.
+        print("\nwinjax: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

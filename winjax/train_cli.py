@@ -142,6 +142,9 @@ def _preprocess(demos, env, config, hp):
 
 
 def cmd_train(args) -> int:
+    from winjax import interrupts
+
+    interrupts.point("startup")
     p = resolve_preset(args)
     out = args.out or os.path.join("out", f"train-{p.name}")
     if args.show:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from winjax.checks import FINITE, I32_MAX, NONNEGATIVE, POSITIVE, Rule, check_fields
 from winjax.scene.config import SceneConfig
 
 WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")
@@ -72,50 +73,20 @@ class EnvConfig:
     joint_noise: float = 0.02
 
     def __post_init__(self):
+        check_fields(self, FIELD_RULES)
         if self.warp_graph_mode is not None and self.warp_graph_mode not in WARP_GRAPH_MODES:
             raise ValueError(
                 f"EnvConfig.warp_graph_mode must be None or one of {', '.join(WARP_GRAPH_MODES)}, "
                 f"got {self.warp_graph_mode!r}"
             )
-        for name in ("warp_naconmax", "warp_njmax"):
-            v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
-                raise ValueError(f"EnvConfig.{name} must be None or a positive integer, got {v!r}")
-
-        def positive(name):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"EnvConfig.{name} must be positive and finite, got {v!r}")
-
-        def nonneg(name):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"EnvConfig.{name} must be >= 0 and finite, got {v!r}")
-
-        for name in ("pickup_threshold", "install_pos_tol", "install_rot_tol", "action_scale"):
-            positive(name)
-        for name in (
-            "collision_margin",
-            "window_xy_range",
-            "window_yaw_range",
-            "target_xyz_range",
-            "target_yaw_range",
-            "joint_noise",
-            "shaping_ee_to_window",
-            "shaping_window_to_target",
-            "shaping_window_rotation",
-        ):
-            nonneg(name)
-        if self.max_steps < 1:
-            raise ValueError(f"EnvConfig.max_steps must be >= 1, got {self.max_steps}")
-        if self.install_rot_tol > math.pi:
-            raise ValueError(f"EnvConfig.install_rot_tol must be <= pi, got {self.install_rot_tol}")
         if self.backend not in ("auto", "mjx", "c"):
             raise ValueError(f"EnvConfig.backend must be 'auto', 'mjx' or 'c', got {self.backend!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"EnvConfig.mjx_impl must be 'jax' or 'warp', got {self.mjx_impl!r}")
         if self.observation not in ("paper", "rich"):
             raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
+        if not isinstance(self.scene, SceneConfig):
+            raise ValueError(f"EnvConfig.scene must be a SceneConfig, got {self.scene!r}")
 
     @classmethod
     def shaped(cls, **overrides) -> EnvConfig:
@@ -140,3 +111,31 @@ class EnvConfig:
         )
         base.update(overrides)
         return cls(**base)
+
+
+_OPTIONAL_COUNT = Rule(integer=True, low=1, optional=True)
+
+# What each numeric field may hold (`winjax.checks`); every numeric field has a rule.
+FIELD_RULES = {
+    "nthread": Rule(integer=True, low=0, note="0: all CPUs"),
+    "warp_naconmax": _OPTIONAL_COUNT,
+    "warp_njmax": _OPTIONAL_COUNT,
+    "max_steps": Rule(integer=True, low=1, high=I32_MAX),  # compared with the int32 step counter
+    "action_scale": POSITIVE,
+    "pickup_threshold": POSITIVE,
+    "install_pos_tol": POSITIVE,
+    "install_rot_tol": Rule(low=0.0, low_open=True, high=math.pi),
+    "collision_margin": NONNEGATIVE,
+    "pickup_reward": FINITE,
+    "install_reward": FINITE,
+    "collision_reward": FINITE,
+    "step_penalty": FINITE,
+    "shaping_ee_to_window": NONNEGATIVE,
+    "shaping_window_to_target": NONNEGATIVE,
+    "shaping_window_rotation": NONNEGATIVE,
+    "window_xy_range": NONNEGATIVE,
+    "window_yaw_range": NONNEGATIVE,
+    "target_xyz_range": NONNEGATIVE,
+    "target_yaw_range": NONNEGATIVE,
+    "joint_noise": NONNEGATIVE,
+}

@@ -15,7 +15,22 @@ from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
+
+from winjax.checks import (
+    COUNT,
+    FINITE,
+    FRACTION,
+    I32_MAX,
+    NONNEGATIVE,
+    POSITIVE,
+    SIZE,
+    Rule,
+    check,
+    check_elements,
+    check_fields,
+)
 
 PolicyKind = Literal["gaussian", "tanh"]
 _ACTIVATIONS = ("tanh", "relu", "elu", "swish")
@@ -86,24 +101,27 @@ class PPOConfig:
     obs_clip: float = 10.0
 
     def __post_init__(self):
-        if self.batch_size % self.num_minibatches:
-            raise ValueError(
-                f"num_envs * unroll_length = {self.batch_size} is not divisible by "
-                f"num_minibatches = {self.num_minibatches}"
-            )
-        if not 0 <= self.demo_slot <= self.batch_size:
-            raise ValueError(f"demo_slot = {self.demo_slot} must lie in [0, {self.batch_size}]")
-        if self.policy not in ("gaussian", "tanh"):
-            raise ValueError(f"policy must be 'gaussian' or 'tanh', got {self.policy!r}")
-        if self.activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {self.activation!r}")
-        if self.bc_steps < 0 or self.critic_steps < 0:
-            raise ValueError("bc_steps and critic_steps must be >= 0")
         if isinstance(self.demo_strategy, list):
             object.__setattr__(self, "demo_strategy", tuple(self.demo_strategy))
         # Tuples keep the config hashable even when a caller passes lists.
-        object.__setattr__(self, "policy_hidden", tuple(self.policy_hidden))
-        object.__setattr__(self, "value_hidden", tuple(self.value_hidden))
+        for name in ("policy_hidden", "value_hidden"):
+            if isinstance(getattr(self, name), (list, np.ndarray)):
+                object.__setattr__(self, name, tuple(getattr(self, name)))
+        check_fields(self, PPO_RULES)
+        if self.batch_size % self.num_minibatches:
+            raise ValueError(
+                f"PPOConfig.num_minibatches must divide the batch evenly: num_envs * unroll_length = "
+                f"{self.batch_size} is not divisible by num_minibatches = {self.num_minibatches}"
+            )
+        if self.demo_slot > self.batch_size:
+            raise ValueError(
+                f"PPOConfig.demo_slot must lie in [0, num_envs * unroll_length = {self.batch_size}], "
+                f"got {self.demo_slot}"
+            )
+        if self.policy not in ("gaussian", "tanh"):
+            raise ValueError(f"PPOConfig.policy must be 'gaussian' or 'tanh', got {self.policy!r}")
+        if self.activation not in _ACTIVATIONS:
+            raise ValueError(f"PPOConfig.activation must be one of {_ACTIVATIONS}, got {self.activation!r}")
 
     @property
     def batch_size(self) -> int:
@@ -253,34 +271,13 @@ class HParams:
         warmstart_lr: float = 1e-3,
         demo_recompute: int = 0,
     ) -> HParams:
-        """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index)."""
-        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-        i32 = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
-        return cls(
-            policy_lr=f32(policy_lr),
-            value_lr=f32(value_lr),
-            clip_eps=f32(clip_eps),
-            value_clip_eps=f32(value_clip_eps),
-            gamma=f32(gamma),
-            gae_lambda=f32(gae_lambda),
-            ent_coef=f32(ent_coef),
-            vf_coef=f32(vf_coef),
-            max_grad_norm=f32(max_grad_norm),
-            init_log_std=f32(init_log_std),
-            demo_updates=i32(demo_updates),
-            demo_fraction=f32(demo_fraction),
-            demo_index=i32(demo_index),
-            dapg_lambda0=f32(dapg_lambda0),
-            dapg_lambda1=f32(dapg_lambda1),
-            sil_coef=f32(sil_coef),
-            sil_value_coef=f32(sil_value_coef),
-            reset_fraction=f32(reset_fraction),
-            reset_threshold=f32(reset_threshold),
-            reset_step=i32(reset_step),
-            reset_window=i32(reset_window),
-            warmstart_lr=f32(warmstart_lr),
-            demo_recompute=i32(demo_recompute),
-        )
+        """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index).
+
+        Raises:
+            ValueError: a value outside what `HPARAM_RULES` allows; the message names the field.
+        """
+        values = dict(locals())  # the keyword arguments, by name
+        return cls(**{name: _hparam(name, values[name]) for name in _HPARAM_DTYPES})
 
     @classmethod
     def paper(cls, **overrides) -> HParams:
@@ -306,6 +303,92 @@ class HParams:
         return cls.create(**fields)
 
 
+def _replace_hparams(self: HParams, **changes) -> HParams:
+    """``HParams`` with ``changes``: concrete values are checked and given the field's dtype, as
+    `HParams.create` does; traced ones (inside ``jit`` or ``vmap``) pass unchanged."""
+    for name in changes:
+        if name not in _HPARAM_DTYPES:
+            raise ValueError(f"HParams has no field {name!r}")
+    return dataclasses.replace(self, **{k: _hparam(k, v) for k, v in changes.items()})
+
+
+HParams.replace = _replace_hparams  # flax's own replace (set by the decorator) does no checks
+
+
 def stack_hparams(hparams: list[HParams]) -> HParams:
     """Stacks several `HParams` along a new leading axis, to vmap over settings."""
     return jax.tree.map(lambda *xs: jnp.stack(xs), *hparams)
+
+
+# What each numeric field may hold (`winjax.checks`); every numeric field has a rule.
+PPO_RULES = {
+    "num_envs": COUNT,
+    "unroll_length": COUNT,
+    "num_minibatches": COUNT,
+    "num_epochs": COUNT,
+    "num_updates": COUNT,
+    "policy_hidden": Rule(integer=True, low=1, shape=(None,)),
+    "value_hidden": Rule(integer=True, low=1, shape=(None,)),
+    "target_kl": Rule(low=0.0, low_open=True, optional=True),
+    "demo_slot": SIZE,
+    "bc_steps": SIZE,
+    "critic_steps": SIZE,
+    "adam_eps": POSITIVE,
+    "obs_clip": POSITIVE,
+}
+
+_I32_SIZE = Rule(integer=True, low=0, high=I32_MAX)
+HPARAM_RULES = {
+    "policy_lr": NONNEGATIVE,
+    "value_lr": NONNEGATIVE,
+    "clip_eps": POSITIVE,
+    "value_clip_eps": POSITIVE,
+    "gamma": FRACTION,
+    "gae_lambda": FRACTION,
+    "ent_coef": NONNEGATIVE,
+    "vf_coef": NONNEGATIVE,
+    "max_grad_norm": Rule(low=0.0, low_open=True, infinite=True, note="inf: no clipping"),
+    "init_log_std": FINITE,
+    "demo_updates": _I32_SIZE,
+    "demo_fraction": FRACTION,
+    "demo_index": _I32_SIZE,
+    "dapg_lambda0": NONNEGATIVE,
+    "dapg_lambda1": FRACTION,
+    "sil_coef": NONNEGATIVE,
+    "sil_value_coef": NONNEGATIVE,
+    "reset_fraction": FRACTION,
+    "reset_threshold": FRACTION,
+    "reset_step": _I32_SIZE,
+    "reset_window": _I32_SIZE,
+    "warmstart_lr": NONNEGATIVE,
+    "demo_recompute": Rule(integer=True, low=0, high=1, note="1: as recompute, 0: as paper"),
+}
+_HPARAM_DTYPES = {name: jnp.int32 if rule.integer else jnp.float32 for name, rule in HPARAM_RULES.items()}
+
+
+def _hparam(name: str, value) -> jax.Array:
+    """``value`` as field ``name``'s array (f32 or i32), checked unless it is traced."""
+    if isinstance(value, jax.core.Tracer):
+        return value
+    rule, where = HPARAM_RULES[name], f"HParams.{name}"
+    if np.ndim(value) == 0 and not isinstance(value, (np.ndarray, jax.Array)):
+        check(where, value, rule)  # Python and numpy scalars: types too (2.5 is no count)
+    else:
+        check_elements(where, value, rule)
+    with np.errstate(over="ignore"):
+        array = jnp.asarray(value, _HPARAM_DTYPES[name])
+    if not (rule.integer or rule.infinite or np.all(np.isfinite(array))):  # finite before, so overflow
+        raise ValueError(f"{where} must be {rule.allowed(())}, got {value!r}, which float32 holds as inf")
+    return array
+
+
+def check_hparams(hp: HParams) -> HParams:
+    """Checks every concrete field of ``hp`` (scalar or stacked per seed) against `HPARAM_RULES`.
+
+    Traced fields are skipped: call it where the values are known (`winjax.ppo.driver.train` does).
+    """
+    for name, rule in HPARAM_RULES.items():
+        value = getattr(hp, name)
+        if not isinstance(value, jax.core.Tracer):
+            check_elements(f"HParams.{name}", value, rule)
+    return hp

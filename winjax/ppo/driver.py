@@ -22,9 +22,7 @@ import functools
 import json
 import math
 import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 
@@ -32,9 +30,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from winjax import interrupts
+from winjax.checks import COUNT, Rule, check
 from winjax.ppo import checkpoint as ckpt
 from winjax.ppo import records
-from winjax.ppo.config import HParams, PPOConfig, stack_hparams
+from winjax.ppo.config import HParams, PPOConfig, check_hparams, stack_hparams
 from winjax.ppo.demo import DemoSet
 from winjax.ppo.evaluation import EvalMetrics, evaluate_seeds
 from winjax.ppo.sharding import (
@@ -197,33 +197,6 @@ def _strip_weak(tree):
     )
 
 
-class _InterruptFlag:
-    """The first Ctrl-C asks the loop to stop after the running chunk (and save); a second one aborts."""
-
-    def __init__(self):
-        self.requested = False
-        self._previous = None
-
-    def _handler(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        print(
-            "\nwinjax: interrupted: finishing the running chunk, saving and stopping (Ctrl-C again aborts)",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-
-
 def _eval_steps_default(env) -> int:
     cfg = getattr(env, "config", None)
     return int(getattr(cfg, "max_steps", 100))
@@ -294,227 +267,256 @@ def train(
     """
     stop = StopCriteria() if stop is None else stop
     budget = Budget() if budget is None else budget
-    if eval_every < 1 or eval_episodes < 1 or checkpoint_every < 1:
-        raise ValueError("eval_every, eval_episodes and checkpoint_every must be >= 1")
+    for name, value in (
+        ("seeds", seeds),
+        ("eval_every", eval_every),
+        ("eval_episodes", eval_episodes),
+        ("checkpoint_every", checkpoint_every),
+        ("max_to_keep", max_to_keep),
+    ):
+        check(f"train: {name}", value, COUNT)
+    check("train: eval_steps", eval_steps, Rule(integer=True, low=1, optional=True))
+    if split not in ("env", "seed"):
+        raise ValueError(f"train: split must be 'env' or 'seed', got {split!r}")
+    check_hparams(hparams)
     eval_steps = _eval_steps_default(env) if eval_steps is None else int(eval_steps)
     max_updates = config.num_updates if budget.updates is None else int(budget.updates)
     if budget.env_steps is not None:
         max_updates = min(max_updates, math.ceil(budget.env_steps / config.env_steps_per_update))
-
     hp = seed_hparams(hparams, seeds)
     n_seeds = int(np.shape(hp.policy_lr)[0])
-    if split not in ("env", "seed"):
-        raise ValueError(f"split must be 'env' or 'seed', got {split!r}")
-    signature = (id(env), config, id(demos), n_seeds, tuple(devices or ()), split, eval_episodes, eval_steps)
-    if programs is not None and programs.signature == signature:
-        ppo = programs.ppo
-    else:
-        ppo = make_ppo(env, config, demos)
-        if programs is not None:
-            programs.signature, programs.ppo = signature, ppo
-            programs.chunks.clear()
-            programs.eval_program = None
-    mesh = make_mesh(devices, SEED_AXIS if split == "seed" else ENV_AXIS)
-    check_divisible(config.num_envs, mesh, n_seeds)
-    check_processes(mesh)
-    multi = jax.process_count() > 1
-    primary = is_primary()
-    rep = replicated(mesh)
+    if demos is not None:
+        _check_demo_index(hp, demos)
 
-    key_init, key_eval = jax.random.split(key)
-    seed_keys = jax.random.split(key_init, n_seeds)
-    init_fn = jax.vmap(ppo.init)
-    abstract = jax.eval_shape(init_fn, seed_keys, hp)
-    shardings = carry_shardings(abstract, mesh)
-    # Host values every process computes alike, placed shard by shard (no whole-array transfer).
-    hp = put_global(hp, rep)
-
-    run_settings = {"eval_every": eval_every, "eval_episodes": eval_episodes, "eval_steps": eval_steps}
-    meta_static = {
-        "format": ckpt.FORMAT_VERSION,
-        "ppo": ckpt.ppo_config_to_json(config),
-        "hparams": ckpt.hparams_to_json(hp),
-        "env": ckpt.env_to_json(env),
-        "sizes": {"obs": int(env.observation_size), "act": int(env.action_size)},
-        "seeds": n_seeds,
-        "demos": None if demos is None else list(demos.mask.shape),
-        "run": run_settings,
-    }
-    # Through JSON once, so that it compares equal to what a checkpoint gives back (tuples become lists).
-    meta_static = json.loads(json.dumps(meta_static))
-
-    store = None
-    if out_dir is not None:
-        out_dir = os.path.abspath(out_dir)
-        store = ckpt.CheckpointStore(os.path.join(out_dir, ckpt.CHECKPOINT_SUBDIR), max_to_keep=max_to_keep)
-
+    store = files = bar = None
     history = {"updates": [], "evals": [], "timing": []}
     driver = {"updates": 0, "chunks": 0, "streak": 0, "elapsed_s": 0.0, "stop_reason": None}
-    latest = None if store is None else store.latest_step()
-    if latest is not None and not resume:
-        store.close()
-        raise ValueError(
-            f"{out_dir} already holds a checkpoint (update {latest}): pass --resume (resume=True) to "
-            "continue it, or choose another --out"
-        )
-    if latest is not None:
-        abstract_eval = jax.eval_shape(lambda k: jax.random.split(k, eval_episodes), key_eval)
-        saved = store.restore_meta(latest)
-        _check_same_run(saved, meta_static, out_dir)
-        state = store.restore(abstract, abstract_eval, shardings, latest)
-        carry, eval_keys = state.carry, state.eval_keys
-        history = state.meta["history"]
-        driver = state.meta["driver"]
-    else:
-        if resume and out_dir is not None and primary:
-            print(f"winjax: no checkpoint in {out_dir} yet: starting a fresh run", file=sys.stderr)
-        carry = jax.jit(lambda k, h: _strip_weak(init_fn(k, h)), out_shardings=shardings)(
-            put_global(seed_keys, rep), hp
-        )
-        eval_keys = put_global(jax.random.split(key_eval, eval_episodes), rep)
-
-    def chunk(carry: Carry, hp: HParams, length: int):
-        def one_seed(c: Carry, h: HParams):
-            demo_rows = ppo.prepare_demos(h)
-            return jax.lax.scan(lambda cc, _: ppo.update(cc, h, demo_rows), c, None, length=length)
-
-        new_carry, metrics = jax.vmap(one_seed)(carry, hp)
-        return _strip_weak(new_carry), metrics
-
-    compile_s = 0.0
-
-    @functools.cache
-    def chunk_program(length: int):
-        nonlocal compile_s
-        if programs is not None and length in programs.chunks:
-            return programs.chunks[length]
-        t0 = time.perf_counter()
-        fn = jax.jit(
-            functools.partial(chunk, length=length),
-            in_shardings=(shardings, rep),
-            out_shardings=(shardings, rep),
-            donate_argnums=0,
-        )
-        compiled = fn.lower(abstract_with(shardings), hp).compile()
-        compile_s += time.perf_counter() - t0
-        if programs is not None:
-            programs.chunks[length] = compiled
-        return compiled
-
-    def abstract_with(sh):
-        return jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, sh)
-
-    @functools.cache
-    def eval_program():
-        """Compiled ahead, on first use, so that its compile stays out of the first eval's clock."""
-        nonlocal compile_s
-        if programs is not None and programs.eval_program is not None:
-            return programs.eval_program
-        t0 = time.perf_counter()
-        compiled = (
-            jax.jit(
-                lambda learner, keys: evaluate_seeds(ppo, learner, keys, eval_steps),
-                out_shardings=rep,  # every process reads the whole result
-            )
-            .lower(carry.learner, eval_keys)
-            .compile()
-        )
-        compile_s += time.perf_counter() - t0
-        if programs is not None:
-            programs.eval_program = compiled
-        return compiled
-
-    # The eval start states' keys, so `winjax eval` can score a checkpoint on the run's own starts.
-    eval_key_data = None if store is None else np.asarray(to_host(jax.random.key_data(eval_keys))).tolist()
-    files = None
-    if out_dir is not None and primary:
-        files = records.RunFiles(out_dir, history, tensorboard=tensorboard)
-    bar = _progress_bar(progress and primary, max_updates, driver["updates"])
-    per_update = config.env_steps_per_update
-    loop_s = 0.0
-    saved_at = latest
-
-    def save():
-        nonlocal saved_at
-        if store is not None and saved_at != driver["updates"]:
-            meta = dict(meta_static, driver=driver, history=history, eval_keys=eval_key_data)
-            store.save(driver["updates"], carry, eval_keys, meta)
-            saved_at = driver["updates"]
-            if files is not None:
-                files.json(dict(meta_static, driver=driver, history=history))
-
+    compile_s = loop_s = 0.0
+    # From here on a Ctrl-C stops the run at the next safe point: a setup is finished (nothing is
+    # compiled after it), a chunk is finished and saved.
+    interrupt = interrupts.InterruptFlag().__enter__()
     try:
-        with _InterruptFlag() as interrupt:
-            while True:
-                reason = None
-                if driver["streak"] >= stop.patience:
-                    reason = "threshold"
-                elif driver["updates"] >= max_updates:
-                    reason = "budget"
-                elif budget.seconds is not None and driver["elapsed_s"] >= budget.seconds:
-                    reason = "budget"
-                elif interrupt.requested:
-                    reason = "interrupted"
-                if multi:  # the clocks and Ctrl-Cs of processes differ: all follow process 0
-                    reason = _agree(reason)
-                if reason is not None:
-                    driver["stop_reason"] = reason
-                    break
+        interrupts.point("setup")
+        signature = (
+            id(env),
+            config,
+            id(demos),
+            n_seeds,
+            tuple(devices or ()),
+            split,
+            eval_episodes,
+            eval_steps,
+        )
+        if programs is not None and programs.signature == signature:
+            ppo = programs.ppo
+        else:
+            ppo = make_ppo(env, config, demos)
+            if programs is not None:
+                programs.signature, programs.ppo = signature, ppo
+                programs.chunks.clear()
+                programs.eval_program = None
+        mesh = make_mesh(devices, SEED_AXIS if split == "seed" else ENV_AXIS)
+        check_divisible(config.num_envs, mesh, n_seeds)
+        check_processes(mesh)
+        multi = jax.process_count() > 1
+        primary = is_primary()
+        rep = replicated(mesh)
 
+        key_init, key_eval = jax.random.split(key)
+        seed_keys = jax.random.split(key_init, n_seeds)
+        init_fn = jax.vmap(ppo.init)
+        abstract = jax.eval_shape(init_fn, seed_keys, hp)
+        shardings = carry_shardings(abstract, mesh)
+        # Host values every process computes alike, placed shard by shard (no whole-array transfer).
+        hp = put_global(hp, rep)
+
+        run_settings = {"eval_every": eval_every, "eval_episodes": eval_episodes, "eval_steps": eval_steps}
+        meta_static = {
+            "format": ckpt.FORMAT_VERSION,
+            "ppo": ckpt.ppo_config_to_json(config),
+            "hparams": ckpt.hparams_to_json(hp),
+            "env": ckpt.env_to_json(env),
+            "sizes": {"obs": int(env.observation_size), "act": int(env.action_size)},
+            "seeds": n_seeds,
+            "demos": None if demos is None else list(demos.mask.shape),
+            "run": run_settings,
+        }
+        # Through JSON once, so that it compares equal to what a checkpoint gives back (tuples become lists).
+        meta_static = json.loads(json.dumps(meta_static))
+
+        if out_dir is not None:
+            out_dir = os.path.abspath(out_dir)
+            store = ckpt.CheckpointStore(
+                os.path.join(out_dir, ckpt.CHECKPOINT_SUBDIR), max_to_keep=max_to_keep
+            )
+
+        latest = None if store is None else store.latest_step()
+        if latest is not None and not resume:
+            raise ValueError(
+                f"{out_dir} already holds a checkpoint (update {latest}): pass --resume (resume=True) to "
+                "continue it, or choose another --out"
+            )
+        if latest is not None:
+            abstract_eval = jax.eval_shape(lambda k: jax.random.split(k, eval_episodes), key_eval)
+            saved = store.restore_meta(latest)
+            _check_same_run(saved, meta_static, out_dir)
+            state = store.restore(abstract, abstract_eval, shardings, latest)
+            carry, eval_keys = state.carry, state.eval_keys
+            history = state.meta["history"]
+            driver = state.meta["driver"]
+        else:
+            if resume and out_dir is not None and primary:
+                print(f"winjax: no checkpoint in {out_dir} yet: starting a fresh run", file=sys.stderr)
+            carry = jax.jit(lambda k, h: _strip_weak(init_fn(k, h)), out_shardings=shardings)(
+                put_global(seed_keys, rep), hp
+            )
+            eval_keys = put_global(jax.random.split(key_eval, eval_episodes), rep)
+
+        def chunk(carry: Carry, hp: HParams, length: int):
+            def one_seed(c: Carry, h: HParams):
+                demo_rows = ppo.prepare_demos(h)
+                return jax.lax.scan(lambda cc, _: ppo.update(cc, h, demo_rows), c, None, length=length)
+
+            new_carry, metrics = jax.vmap(one_seed)(carry, hp)
+            return _strip_weak(new_carry), metrics
+
+        @functools.cache
+        def chunk_program(length: int):
+            nonlocal compile_s
+            if programs is not None and length in programs.chunks:
+                return programs.chunks[length]
+            t0 = time.perf_counter()
+            fn = jax.jit(
+                functools.partial(chunk, length=length),
+                in_shardings=(shardings, rep),
+                out_shardings=(shardings, rep),
+                donate_argnums=0,
+            )
+            compiled = fn.lower(abstract_with(shardings), hp).compile()
+            compile_s += time.perf_counter() - t0
+            if programs is not None:
+                programs.chunks[length] = compiled
+            return compiled
+
+        def abstract_with(sh):
+            return jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, sh)
+
+        @functools.cache
+        def eval_program():
+            """Compiled ahead, on first use, so that its compile stays out of the first eval's clock."""
+            nonlocal compile_s
+            if programs is not None and programs.eval_program is not None:
+                return programs.eval_program
+            t0 = time.perf_counter()
+            compiled = (
+                jax.jit(
+                    lambda learner, keys: evaluate_seeds(ppo, learner, keys, eval_steps),
+                    out_shardings=rep,  # every process reads the whole result
+                )
+                .lower(carry.learner, eval_keys)
+                .compile()
+            )
+            compile_s += time.perf_counter() - t0
+            if programs is not None:
+                programs.eval_program = compiled
+            return compiled
+
+        # The eval start states' keys, so `winjax eval` can score a checkpoint on the run's own starts.
+        eval_key_data = (
+            None if store is None else np.asarray(to_host(jax.random.key_data(eval_keys))).tolist()
+        )
+        if out_dir is not None and primary:
+            files = records.RunFiles(out_dir, history, tensorboard=tensorboard)
+        bar = _progress_bar(progress and primary, max_updates, driver["updates"])
+        per_update = config.env_steps_per_update
+        saved_at = latest
+        bad_actions = sum(r.get("nonfinite_actions") or 0 for r in history["updates"])
+
+        def save():
+            """Saves the carry unless this update is saved already (or none was trained)."""
+            nonlocal saved_at
+            if store is not None and saved_at != driver["updates"] and driver["updates"] > 0:
+                interrupts.point("checkpoint")
+                meta = dict(meta_static, driver=driver, history=history, eval_keys=eval_key_data)
+                store.save(driver["updates"], carry, eval_keys, meta)
+                saved_at = driver["updates"]
+                if files is not None:
+                    files.json(dict(meta_static, driver=driver, history=history))
+
+        while True:
+            reason = None
+            if driver["streak"] >= stop.patience:
+                reason = "threshold"
+            elif driver["updates"] >= max_updates:
+                reason = "budget"
+            elif budget.seconds is not None and driver["elapsed_s"] >= budget.seconds:
+                reason = "budget"
+            elif interrupt.requested:
+                reason = "interrupted"
+            if reason is None:
                 length = min(eval_every, max_updates - driver["updates"])
+                interrupts.point("compile")
                 program = chunk_program(length)
                 evaluate_now = eval_program()
-                t0 = time.perf_counter()
-                carry, metrics = program(carry, hp)
-                metrics: UpdateMetrics = to_host(metrics)
-                chunk_s = time.perf_counter() - t0
-                t1 = time.perf_counter()
-                ev: EvalMetrics = to_host(evaluate_now(carry.learner, eval_keys))
-                eval_s = time.perf_counter() - t1
+                if interrupt.requested:  # during the compiles: stop before training
+                    reason = "interrupted"
+            if multi:  # the clocks and Ctrl-Cs of processes differ: all follow process 0
+                reason = _agree(reason)
+            if reason is not None:
+                driver["stop_reason"] = reason
+                break
 
-                first = driver["updates"]
-                done = first + length
-                update_ids = list(range(first, done))
-                update_rows = records.rows_from_tree(
-                    metrics,
-                    {"update": update_ids, "env_steps": [(u + 1) * per_update for u in update_ids]},
-                    n_seeds,
-                    axis_updates=True,
-                )
-                eval_rows = records.rows_from_tree(
-                    ev, {"update": done, "env_steps": done * per_update}, n_seeds, axis_updates=False
-                )
-                steps_per_s = n_seeds * length * per_update / chunk_s
-                history["updates"].extend(update_rows)
-                history["evals"].extend(eval_rows)
-                history["timing"].append(
-                    {"update": done, "chunk_s": chunk_s, "eval_s": eval_s, "env_steps_per_s": steps_per_s}
-                )
-                driver["updates"] = done
-                driver["chunks"] += 1
-                driver["elapsed_s"] += chunk_s + eval_s
-                driver["streak"] = driver["streak"] + 1 if stop.met(eval_rows) else 0
-                loop_s += chunk_s + eval_s
+            interrupts.point("train")
+            t0 = time.perf_counter()
+            carry, metrics = program(carry, hp)
+            metrics: UpdateMetrics = to_host(metrics)
+            chunk_s = time.perf_counter() - t0
+            interrupts.point("eval")
+            t1 = time.perf_counter()
+            ev: EvalMetrics = to_host(evaluate_now(carry.learner, eval_keys))
+            eval_s = time.perf_counter() - t1
 
-                bad = int(np.sum(metrics.nonfinite_rows))
-                if bad and primary:
-                    _write(
-                        bar,
-                        f"winjax: warning: updates {first}-{done - 1}: {bad} rollout rows had a non-finite "
-                        "reward or observation and were left out of training",
-                    )
-                if files is not None:
-                    files.updates(update_rows)
-                    files.evals(eval_rows)
-                _progress(bar, length, steps_per_s, eval_rows)
-                if store is not None and driver["chunks"] % checkpoint_every == 0:
-                    save()
-                if on_chunk is not None:
-                    on_chunk(
-                        ChunkInfo(done, done * per_update, eval_rows, steps_per_s, chunk_s, eval_s, compile_s)
-                    )
+            first = driver["updates"]
+            done = first + length
+            update_ids = list(range(first, done))
+            update_rows = records.rows_from_tree(
+                metrics,
+                {"update": update_ids, "env_steps": [(u + 1) * per_update for u in update_ids]},
+                n_seeds,
+                axis_updates=True,
+            )
+            eval_rows = records.rows_from_tree(
+                ev, {"update": done, "env_steps": done * per_update}, n_seeds, axis_updates=False
+            )
+            steps_per_s = n_seeds * length * per_update / chunk_s
+            history["updates"].extend(update_rows)
+            history["evals"].extend(eval_rows)
+            history["timing"].append(
+                {"update": done, "chunk_s": chunk_s, "eval_s": eval_s, "env_steps_per_s": steps_per_s}
+            )
+            driver["updates"] = done
+            driver["chunks"] += 1
+            driver["elapsed_s"] += chunk_s + eval_s
+            driver["streak"] = driver["streak"] + 1 if stop.met(eval_rows) else 0
+            loop_s += chunk_s + eval_s
+
+            bad_actions += int(np.sum(metrics.nonfinite_actions))
+            if primary:
+                for line in nonfinite_warnings(metrics, first, done - 1):
+                    _write(bar, line)
+            if files is not None:
+                files.updates(update_rows)
+                files.evals(eval_rows)
+            _progress(bar, length, steps_per_s, eval_rows, bad_actions)
+            if store is not None and driver["chunks"] % checkpoint_every == 0:
+                save()
+            if on_chunk is not None:
+                on_chunk(
+                    ChunkInfo(done, done * per_update, eval_rows, steps_per_s, chunk_s, eval_s, compile_s)
+                )
         save()
     finally:
+        interrupt.__exit__()
         if bar is not None:
             bar.close()
         if files is not None:
@@ -580,6 +582,34 @@ def _progress_bar(enabled: bool, total: int, initial: int):
     return tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, file=sys.stderr)
 
 
+def _check_demo_index(hp: HParams, demos: DemoSet) -> None:
+    """Every seed's ``demo_index`` names a demonstration of ``demos`` (JAX would clamp it silently)."""
+    n = int(demos.mask.shape[0])
+    index = np.asarray(hp.demo_index)
+    if np.any(index >= n):
+        raise ValueError(
+            f"HParams.demo_index must be below the number of demonstrations ({n}), got {index.max().item()}"
+        )
+
+
+def nonfinite_warnings(metrics: UpdateMetrics, first: int, last: int) -> list[str]:
+    """Warning lines for the non-finite values of updates ``first``..``last`` (host metrics, any seeds)."""
+    lines = []
+    rows = int(np.sum(metrics.nonfinite_rows))
+    if rows:
+        lines.append(
+            f"winjax: warning: updates {first}-{last}: {rows} rollout rows had a non-finite reward or "
+            "observation and were left out of training"
+        )
+    actions = int(np.sum(metrics.nonfinite_actions))
+    if actions:
+        lines.append(
+            f"winjax: warning: updates {first}-{last}: the policy gave {actions} non-finite actions "
+            "(NaN or inf), which the env sanitised: its parameters or inputs are not finite"
+        )
+    return lines
+
+
 def _write(bar, msg: str) -> None:
     if bar is not None:
         bar.write(msg, file=sys.stderr)
@@ -587,10 +617,12 @@ def _write(bar, msg: str) -> None:
         print(msg, file=sys.stderr)
 
 
-def _progress(bar, n: int, steps_per_s: float, eval_rows: Sequence[dict]) -> None:
+def _progress(bar, n: int, steps_per_s: float, eval_rows: Sequence[dict], bad_actions: int = 0) -> None:
     if bar is None:
         return
     post = {"steps/s": f"{steps_per_s:,.0f}", "ret": f"{_mean_row(eval_rows, 'episode_return'):.3g}"}
+    if bad_actions:
+        post["NONFINITE ACTIONS"] = f"{bad_actions:,}"  # the run's total so far, once there are any
     if eval_rows and eval_rows[0].get("success_rate") is not None:
         post["success"] = f"{_mean_row(eval_rows, 'success_rate'):.2f}"
         post["pickup"] = f"{_mean_row(eval_rows, 'pickup_rate'):.2f}"

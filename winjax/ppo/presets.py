@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 import types
 import typing
 from collections.abc import Sequence
 
 import jax.numpy as jnp
 
+from winjax.checks import COUNT, Rule, check_fields
 from winjax.env.config import EnvConfig
 from winjax.ppo.config import HParams, PPOConfig
 
@@ -52,9 +52,24 @@ class RunConfig:
     checkpoint_every: int = 1
 
     def __post_init__(self):
-        for name in ("seeds", "eval_every", "eval_episodes", "patience", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"run.{name} must be >= 1, got {getattr(self, name)}")
+        check_fields(self, RUN_RULES)
+
+
+_OPTIONAL_COUNT = Rule(integer=True, low=1, optional=True)
+# What each numeric field of `RunConfig` may hold (`winjax.checks`).
+RUN_RULES = {
+    "seed": Rule(integer=True),
+    "seeds": COUNT,
+    "eval_every": COUNT,
+    "eval_episodes": COUNT,
+    "eval_steps": _OPTIONAL_COUNT,
+    "success_threshold": Rule(low=0.0, high=1.0, optional=True),
+    "patience": COUNT,
+    "budget_updates": Rule(integer=True, low=0, optional=True),
+    "budget_env_steps": Rule(integer=True, low=0, optional=True),
+    "budget_minutes": Rule(low=0.0, optional=True),
+    "checkpoint_every": COUNT,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,11 +244,8 @@ def _build_hparams(hp: HParams, settings: dict) -> HParams:
         if name not in names or isinstance(text, dict):
             raise _unknown(name, names, where)
         dtype = getattr(hp, name).dtype
-        value = _parse(text, int if jnp.issubdtype(dtype, jnp.integer) else float, where)
-        if isinstance(value, float) and math.isnan(value):
-            raise ValueError(f"{where}: NaN is not a hyperparameter")
-        changes[name] = jnp.asarray(value, dtype)
-    return hp.replace(**changes)
+        changes[name] = _parse(text, int if jnp.issubdtype(dtype, jnp.integer) else float, where)
+    return hp.replace(**changes)  # which checks the values (`winjax.ppo.config.HPARAM_RULES`)
 
 
 SECTIONS = ("env", "ppo", "hp", "run")

@@ -62,6 +62,7 @@ class RolloutStats:
     episodes: jax.Array  # i32[]
     return_sum: jax.Array  # f32[]
     length_sum: jax.Array  # i32[]
+    nonfinite_actions: jax.Array  # i32[]: env steps whose action (what the env got) had a NaN or inf
 
 
 @struct.dataclass
@@ -118,7 +119,8 @@ def rollout(
         obs = jnp.nan_to_num(state.obs, nan=0.0, posinf=0.0, neginf=0.0)
         dist = networks.dist(params.policy, obs_stats, obs)
         u = dist.sample(key_t)
-        next_state = step_env(state, dist.to_env(u))
+        action = dist.to_env(u)
+        next_state = step_env(state, action)
         if restart is not None:
             hook_carry, next_state = restart(hook_carry, next_state)
         terminal_obs = jnp.nan_to_num(next_state.terminal_obs, nan=0.0, posinf=0.0, neginf=0.0)
@@ -144,6 +146,7 @@ def rollout(
             episodes=jnp.sum(done.astype(jnp.int32)),
             return_sum=jnp.sum(jnp.where(done, ret, 0.0)),
             length_sum=jnp.sum(jnp.where(done, length, 0)),
+            nonfinite_actions=jnp.sum((~_finite_rows(action)).astype(jnp.int32)),
         )
         track = EpisodeTracker(
             episode_return=jnp.where(done, 0.0, ret), episode_length=jnp.where(done, 0, length)

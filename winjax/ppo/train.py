@@ -19,7 +19,7 @@ import optax
 from flax import struct
 
 from winjax.ppo import demo as D
-from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.config import HParams, PPOConfig, check_hparams
 from winjax.ppo.demo import DemoRows, DemoSet, ResetState, demo_slot, fill_slot
 from winjax.ppo.losses import Batch, LossStats, compute_gae, normalize_advantage, ppo_loss
 from winjax.ppo.networks import ActionDist, Networks, Params, make_networks
@@ -108,6 +108,8 @@ class UpdateMetrics:
         nonfinite_rows: rollout rows with a non-finite reward or observation (left out of training).
         nonfinite_grads: minibatch steps skipped because the gradient was not finite.
         env_nonfinite_resets: episodes the env reset because its physics went non-finite.
+        nonfinite_actions: env steps of the rollout whose action had a NaN or inf entry (the env
+            sanitises them, so only this count shows that the policy emits them).
     """
 
     update_idx: jax.Array
@@ -152,6 +154,7 @@ class UpdateMetrics:
     nonfinite_rows: jax.Array
     nonfinite_grads: jax.Array
     env_nonfinite_resets: jax.Array
+    nonfinite_actions: jax.Array
 
 
 @struct.dataclass
@@ -297,6 +300,7 @@ class PPO:
 
     def init(self, key: jax.Array, hp: HParams) -> Carry:
         """Initial carry: fresh networks, optimizer, normaliser and ``num_envs`` reset envs."""
+        check_hparams(hp)  # where the values are concrete; traced ones pass
         key_params, key_env, key_run = jax.random.split(key, 3)
         params = self.networks.init(key_params, hp.init_log_std)
         opt = _optimizer(jnp.float32(0.0), jnp.float32(1.0), self.config.adam_eps)
@@ -548,6 +552,7 @@ class PPO:
             nonfinite_rows=jnp.sum((~traj.finite).astype(jnp.int32)),
             nonfinite_grads=jnp.sum(records.nonfinite_grad.astype(jnp.int32)),
             env_nonfinite_resets=env_resets.astype(jnp.int32),
+            nonfinite_actions=ep.nonfinite_actions,
         )
         learner = LearnerState(
             params=sgd.params,

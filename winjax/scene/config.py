@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from winjax.checks import FINITE, NONNEGATIVE, POSITIVE, Rule, check_fields
+
 Vec3 = tuple[float, float, float]
 
 # KUKA LBR iiwa 14 R820 facts (see the design notes, iiwa.md).
@@ -15,16 +17,6 @@ IIWA_TORQUE_LIMITS = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
 # Shoulder height and the reach of the flange from it (0.42 + 0.40 + 0.126 m).
 IIWA_SHOULDER_Z = 0.36
 IIWA_FLANGE_REACH = 0.946
-
-
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"SceneConfig.{name} must be a positive finite number, got {value!r}")
-
-
-def _nonnegative(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"SceneConfig.{name} must be >= 0 and finite, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,43 +73,19 @@ class SceneConfig:
     mjx_max_contact_points: int = -1
 
     def __post_init__(self):
-        if len(self.start_qpos) != 7:
-            raise ValueError(f"SceneConfig.start_qpos needs 7 joint angles, got {len(self.start_qpos)}")
+        check_fields(self, FIELD_RULES)
         for j, (q, lim) in enumerate(zip(self.start_qpos, IIWA_JOINT_LIMITS, strict=True)):
             if not abs(q) <= lim:
                 raise ValueError(
-                    f"SceneConfig.start_qpos[{j}] = {q} is outside joint {j + 1}'s range [-{lim}, {lim}]"
+                    f"SceneConfig.start_qpos[{j}] must lie in joint {j + 1}'s range [-{lim}, {lim}], got {q!r}"
                 )
-        for name in ("servo_kp", "servo_kv", "armature"):
-            values = getattr(self, name)
-            if len(values) != 7:
-                raise ValueError(f"SceneConfig.{name} needs 7 values, got {len(values)}")
-            for j, v in enumerate(values):
-                (_positive if name == "servo_kp" else _nonnegative)(f"{name}[{j}]", v)
-        for j, s in enumerate(self.window_size):
-            _positive(f"window_size[{j}]", s)
-        _positive("window_mass", self.window_mass)
-        if self.window_mass > IIWA_PAYLOAD_KG:
-            raise ValueError(
-                f"SceneConfig.window_mass = {self.window_mass} kg exceeds the iiwa 14's payload; "
-                f"allowed (0, {IIWA_PAYLOAD_KG}]"
-            )
-        for name in ("tool_length", "frame_width", "frame_depth", "physics_dt", "control_dt"):
-            _positive(name, getattr(self, name))
-        _nonnegative("frame_clearance", self.frame_clearance)
         ratio = self.control_dt / self.physics_dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(
                 f"SceneConfig.control_dt ({self.control_dt}) must be a whole multiple of physics_dt "
                 f"({self.physics_dt}); found ratio {ratio:.4f}"
             )
-        if self.solver_iterations < 1 or self.solver_ls_iterations < 1:
-            raise ValueError(
-                "SceneConfig.solver_iterations and solver_ls_iterations must be >= 1, got "
-                f"{self.solver_iterations}, {self.solver_ls_iterations}"
-            )
-        qn = math.sqrt(sum(v * v for v in self.target_quat))
-        if len(self.target_quat) != 4 or not qn > 1e-6:
+        if not math.sqrt(sum(v * v for v in self.target_quat)) > 1e-6:
             raise ValueError(
                 f"SceneConfig.target_quat must be a non-zero quaternion (w, x, y, z), got {self.target_quat!r}"
             )
@@ -139,3 +107,37 @@ class SceneConfig:
     def max_joint_delta(self) -> tuple[float, ...]:
         """Largest joint change per control step allowed by the iiwa's velocity limits [rad]."""
         return tuple(v * self.control_dt for v in IIWA_VELOCITY_LIMITS)
+
+
+_TRIPLE = Rule(shape=(3,))
+_PER_JOINT_POSITIVE = Rule(low=0.0, low_open=True, shape=(7,))
+_PER_JOINT_NONNEGATIVE = Rule(low=0.0, shape=(7,))
+_MJX_LIMIT = Rule(integer=True, low=-1, note="-1: all")
+
+# What each numeric field may hold (`winjax.checks`); every numeric field has a rule.
+FIELD_RULES = {
+    "start_qpos": Rule(shape=(7,)),  # and each joint within its limits (checked after)
+    "servo_kp": _PER_JOINT_POSITIVE,
+    "servo_kv": _PER_JOINT_NONNEGATIVE,
+    "armature": _PER_JOINT_NONNEGATIVE,
+    "tool_length": POSITIVE,
+    "window_size": Rule(low=0.0, low_open=True, shape=(3,)),
+    "window_mass": Rule(low=0.0, low_open=True, high=IIWA_PAYLOAD_KG, note="the iiwa 14's payload [kg]"),
+    "window_pos": _TRIPLE,
+    "window_yaw": FINITE,
+    "target_pos": _TRIPLE,
+    "target_quat": Rule(shape=(4,)),
+    "frame_clearance": NONNEGATIVE,
+    "frame_width": POSITIVE,
+    "frame_depth": POSITIVE,
+    "start_marker_pos": _TRIPLE,
+    "cone_positions": Rule(shape=(None, 3)),
+    "plank_positions": Rule(shape=(None, 3)),
+    "physics_dt": POSITIVE,
+    "control_dt": POSITIVE,
+    "solver_iterations": Rule(integer=True, low=1),
+    "solver_ls_iterations": Rule(integer=True, low=1),
+    "weld_solref": Rule(shape=(2,)),  # MuJoCo's (timeconst, dampratio), or negative (stiffness, damping)
+    "mjx_max_geom_pairs": _MJX_LIMIT,
+    "mjx_max_contact_points": _MJX_LIMIT,
+}
