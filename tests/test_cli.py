@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from winjax import cli
+from winjax import cli, interrupts
 from winjax.ppo.presets import apply_overrides, preset
 
 
@@ -140,10 +140,15 @@ TINY = [
 ]
 
 
-def test_train_resume_and_eval_end_to_end(tmp_path, capsys):
+def test_train_resume_and_eval_end_to_end(tmp_path, capsys, monkeypatch):
     out = str(tmp_path / "run")
     argv = ["train", "--out", out, "--no-progress", "--set", *TINY]
-    assert cli.main([*argv, "run.budget_updates=1"]) == 0
+    # A Ctrl-C while the first checkpoint is written: it is finished, and the command exits with 130.
+    monkeypatch.setenv(interrupts.SIGINT_AT_ENV, "checkpoint")
+    assert cli.main([*argv, "run.budget_updates=2"]) == 130
+    monkeypatch.delenv(interrupts.SIGINT_AT_ENV)
+    captured = capsys.readouterr()
+    assert captured.err.count("interrupted") == 1 and "after 1 updates" in captured.out
     assert cli.main([*argv, "run.budget_updates=2"]) == 2  # an existing run needs --resume
     assert "pass --resume" in capsys.readouterr().err
     assert cli.main([*argv, "run.budget_updates=2", "--resume"]) == 0

@@ -1,9 +1,11 @@
 """The training driver: chunked updates with evals, records, Ctrl-C and exact resume, stopping rules,
 and eval metrics from the window task's flags."""
 
+import csv
 import functools
 import json
 import os
+import types
 
 import driver_runs as runs
 import jax
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 
 from winjax.ppo import records
-from winjax.ppo.driver import Budget, StopCriteria
+from winjax.ppo.driver import Budget, StopCriteria, nonfinite_warnings
 
 
 def _leaves(tree):
@@ -30,7 +32,9 @@ def test_straight_run_records_every_update_and_eval():
     assert all(e["success_rate"] is None for e in r.evals)  # probes have no task flags
     out = r.out_dir
     with open(os.path.join(out, records.UPDATES_CSV)) as f:
-        assert len(f.readlines()) == 1 + 12 * runs.SEEDS
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 12 * runs.SEEDS
+    assert {r["nonfinite_actions"] for r in rows} == {"0"}  # counted, and none in a normal run
     with open(os.path.join(out, records.EVALS_CSV)) as f:
         assert len(f.readlines()) == 1 + 3 * runs.SEEDS
     with open(os.path.join(out, records.METRICS_JSON)) as f:
@@ -41,6 +45,15 @@ def test_straight_run_records_every_update_and_eval():
     # It learns: the deterministic action moves towards scale * obs, so the eval return rises.
     first, last = r.evals[0]["episode_return"], r.final_eval()[0]["episode_return"]
     assert last > first
+
+
+def test_nonfinite_values_are_warned_about_per_chunk():
+    zeros = np.zeros((runs.SEEDS, 4), np.int32)
+    clean = types.SimpleNamespace(nonfinite_rows=zeros, nonfinite_actions=zeros)
+    assert nonfinite_warnings(clean, 4, 7) == []
+    bad = types.SimpleNamespace(nonfinite_rows=zeros, nonfinite_actions=zeros + np.array([[0, 0, 3, 1]]))
+    (line,) = nonfinite_warnings(bad, 4, 7)
+    assert line.startswith("winjax: warning: updates 4-7: the policy gave 8 non-finite actions"), line
 
 
 def test_ctrl_c_saves_and_resume_is_exact():

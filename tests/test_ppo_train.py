@@ -2,6 +2,7 @@
 shapes under vmap, and config validation."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -35,19 +36,28 @@ def trained():
     return jax.block_until_ready(run(*_lanes()))
 
 
+def _chunk(i, carry, hp):
+    return jax.lax.scan(lambda c, _: _ppo(i).update(c, hp), carry, None, length=CHUNK)
+
+
+@functools.cache
+def _init_program():
+    return jax.jit(jax.vmap(lambda i, k, hp: _ppo(i).init(k, hp)))
+
+
+@functools.cache
+def _chunk_program():
+    return jax.jit(jax.vmap(_chunk), donate_argnums=1)
+
+
 @pytest.fixture(scope="session")
 def chunked():
     """The same run as init + chunks of CHUNK scanned updates, as a checkpointing driver would do."""
     index, keys, hps = _lanes()
-
-    def chunk(i, carry, hp):
-        return jax.lax.scan(lambda c, _: _ppo(i).update(c, hp), carry, None, length=CHUNK)
-
-    carry = jax.jit(jax.vmap(lambda i, k, hp: _ppo(i).init(k, hp)))(index, keys, hps)
-    run_chunk = jax.jit(jax.vmap(chunk), donate_argnums=1)
+    carry = _init_program()(index, keys, hps)
     metrics = []
     for _ in range(CONFIG.num_updates // CHUNK):
-        carry, m = run_chunk(index, carry, hps)
+        carry, m = _chunk_program()(index, carry, hps)
         # A driver would save `carry` here; a host round trip stands in for save and restore.
         carry = jax.tree.map(
             lambda x: (
@@ -95,6 +105,23 @@ def test_chunked_run_equals_scanned_run(trained, chunked):
         np.testing.assert_array_equal(x, y)
     for x, y in zip(_leaves(trained.metrics), _leaves(metrics), strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+def test_nonfinite_actions_are_counted(trained):
+    """A normal run emits none; a policy whose log std went NaN emits NaN for every action of its lane."""
+    assert np.all(np.asarray(trained.metrics.nonfinite_actions) == 0)
+    index, keys, hps = _lanes()
+    carry = _init_program()(index, keys, hps)
+
+    def poison(path, x):  # lane 1's log std
+        return x.at[1].set(jnp.nan) if jax.tree_util.keystr(path).endswith("['log_std']") else x
+
+    params = carry.learner.params
+    params = params.replace(policy=jax.tree_util.tree_map_with_path(poison, params.policy))
+    carry = carry.replace(learner=carry.learner.replace(params=params))
+    _, metrics = _chunk_program()(index, carry, hps)
+    counts = np.asarray(metrics.nonfinite_actions)
+    assert np.all(counts[0] == 0) and np.all(counts[1] == CONFIG.batch_size), counts
 
 
 def test_vmapped_train_shapes_without_compiling():

@@ -217,7 +217,10 @@ def _print_summary(result) -> None:
 
     evals = result.evals
     timing = result.history["timing"]
-    rate = np.mean([t["env_steps_per_s"] for t in timing[1:] or timing]) if timing else float("nan")
+    if not timing:
+        print(f"winjax: stopped ({result.stop_reason}) before the first update")
+        return
+    rate = np.mean([t["env_steps_per_s"] for t in timing[1:] or timing])
     print(
         f"winjax: stopped ({result.stop_reason}) after {result.updates} updates, {result.env_steps:,} env "
         f"steps per seed; {rate:,.0f} env steps/s (learning included); compile {result.compile_s:.1f}s"
