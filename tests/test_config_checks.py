@@ -223,3 +223,22 @@ def test_cli_process_exits_2_with_one_line_and_no_traceback():
     )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr == "winjax: error: PPOConfig.num_envs must be an integer >= 1, got -4\n"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--show", "--seeds", "0"], "RunConfig.seeds must be an integer >= 1, got 0"),
+        (["bench", "env", "--batch", "16", "0"], "--batch[1] must be an integer >= 1, got 0"),
+        (["bench", "train", "--no-brax", "--reps", "0"], "--reps must be an integer >= 1, got 0"),
+        (
+            ["bench", "train", "--no-brax", "--num-envs", "-4"],
+            "--num-envs[0] must be an integer >= 1, got -4",
+        ),
+        (["render", "--width", "0"], "--width must be an integer >= 1, got 0"),
+    ],
+)
+def test_other_subcommands_refuse_bad_numbers_in_one_line(argv, message, capsys):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err

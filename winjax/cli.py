@@ -7,7 +7,18 @@ import os
 import sys
 
 
+def check_options(args, names: str) -> None:
+    """Each option of ``names`` (space-separated ``dest`` names) must be a count >= 1, or a list of them."""
+    from winjax.checks import COUNT, Rule, check
+
+    for name in names.split():
+        value = getattr(args, name)
+        rule = Rule(integer=True, low=1, shape=(None,)) if isinstance(value, list) else COUNT
+        check("--" + name.replace("_", "-"), value, rule)
+
+
 def cmd_render(args) -> int:
+    check_options(args, "height width")
     import imageio.v2 as imageio
     import jax
     import numpy as np
@@ -36,6 +47,7 @@ def _benchmark(name: str):
 
 
 def cmd_bench_env(args) -> int:
+    check_options(args, "batch steps")
     env_throughput = _benchmark("env_throughput")
     argv = [
         "--backend",
@@ -54,6 +66,9 @@ def cmd_bench_env(args) -> int:
 
 
 def cmd_bench_train(args) -> int:
+    check_options(
+        args, "num_envs unroll minibatches epochs hidden updates_per_call max_steps reps contacts_per_env"
+    )
     _benchmark("train_throughput").run(args)
     return 0
 

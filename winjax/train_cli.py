@@ -262,7 +262,7 @@ def cmd_eval(args) -> int:
     ck = load_checkpoint(args.checkpoint, args.step)
     env = ck.make_env()
     ppo = ck.ppo(env)
-    steps = args.steps or int(env.config.max_steps)
+    steps = int(env.config.max_steps) if args.steps is None else args.steps
     if (args.episodes is not None and args.episodes < 1) or steps < 1:
         raise ValueError("--episodes and --steps must be >= 1")
     keys = ck.eval_keys
