@@ -51,6 +51,15 @@ TWO_DEVICES = PRELUDE + textwrap.dedent(
             "env_shard_shape": list(r.carry.env_state.obs.addressable_shards[0].data.shape),
             "param_devices": len(jax.tree.leaves(r.carry.learner.params)[0].sharding.device_set),
         }
+    # Settings that do not split over the devices are refused before anything compiles.
+    import dataclasses
+    odd = dataclasses.replace(runs.CONFIG, num_envs=3, unroll_length=4)
+    out["refused"] = []
+    for config, split, seeds in ((odd, "env", runs.SEEDS), (runs.CONFIG, "seed", 3)):
+        try:
+            runs.train(runs.ENV, config, runs.HP, devices=jax.devices(), split=split, **dict(runs.KW, seeds=seeds))
+        except ValueError as e:
+            out["refused"].append(str(e))
     print("RESULT" + json.dumps(out))
     """
 )

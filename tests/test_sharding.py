@@ -37,3 +37,12 @@ def test_seeds_split_over_two_devices_match_one():
     assert two["env_devices"] == 2
     assert two["env_shard_shape"][:2] == [1, runs.CONFIG.num_envs]
     assert_same_history(runs.straight().history, two["history"])
+
+
+def test_settings_that_do_not_split_over_the_devices_are_refused_naming_the_field():
+    refused = spmd_runs.two_devices()["refused"]
+    assert refused == [
+        "PPOConfig.num_envs must be divisible by the number of devices (2) when envs are split over them, "
+        "got 3",
+        "seeds must be divisible by the number of devices (2) when seeds are split over them, got 3",
+    ]

@@ -61,9 +61,15 @@ def check_divisible(num_envs: int, mesh: Mesh, seeds: int | None = None) -> None
     n = mesh.shape[name]
     if name == SEED_AXIS:
         if seeds is None or seeds % n:
-            raise ValueError(f"seeds = {seeds} must be divisible by the number of devices ({n})")
+            raise ValueError(
+                f"seeds must be divisible by the number of devices ({n}) when seeds are split over "
+                f"them, got {seeds}"
+            )
     elif num_envs % n:
-        raise ValueError(f"num_envs = {num_envs} must be divisible by the number of devices ({n})")
+        raise ValueError(
+            f"PPOConfig.num_envs must be divisible by the number of devices ({n}) when envs are split "
+            f"over them, got {num_envs}"
+        )
 
 
 def mesh_processes(mesh: Mesh) -> set[int]:
