@@ -81,6 +81,8 @@ def test_nonfinite_rows_detected_and_left_out(result):
     for name in ("policy_loss", "value_loss", "approx_kl", "grad_norm", "reward_mean"):
         assert np.all(np.isfinite(np.asarray(getattr(result.metrics, name))[lanes])), name
     assert int(np.sum(result.metrics.nonfinite_grads)) == 0
+    # The policy never saw the NaN observations (zeroed first), so it gave no NaN action.
+    assert int(np.sum(result.metrics.nonfinite_actions)) == 0
 
 
 def test_metrics_shapes_and_counters(result):
