@@ -162,7 +162,7 @@ def test_hparams_replace_and_stacked_values_are_checked(data):
             ppo_config.check_hparams(bad)
 
 
-def test_the_settings_of_the_issue_are_refused_in_a_line():
+def test_zero_and_negative_sizes_are_refused_in_a_line():
     assert (
         _refused(ppo_config.PPOConfig, "num_envs", -4) == "PPOConfig.num_envs must be an integer >= 1, got -4"
     )
