@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from winjax import cli
+from winjax import cli, interrupts
 from winjax.bench import provenance
 from winjax.ppo.presets import apply_overrides, preset
 
@@ -50,7 +50,11 @@ def test_presets_and_typed_overrides():
         ("ppo.num_env=3", "unknown setting ppo.num_env (did you mean 'num_envs'?)"),
         ("ppo.num_envs=abc", "ppo.num_envs: expected an integer, got 'abc'"),
         ("hp.policy_lr=fast", "hp.policy_lr: expected a number"),
-        ("env.max_steps=0", "EnvConfig.max_steps must be >= 1"),
+        ("env.max_steps=0", "EnvConfig.max_steps must be an integer in [1, 2147483647], got 0"),
+        ("ppo.num_envs=-4", "PPOConfig.num_envs must be an integer >= 1, got -4"),
+        ("env.nthread=-1", "EnvConfig.nthread must be an integer >= 0 (0: all CPUs), got -1"),
+        ("hp.gamma=nan", "HParams.gamma must be a finite number in [0, 1], got nan"),
+        ("run.eval_every=0", "RunConfig.eval_every must be an integer >= 1, got 0"),
         ("ppo.num_minibatches=3", "not divisible by num_minibatches = 3"),
         ("ppo.policy=beta", "ppo.policy: expected one of gaussian, tanh"),
         ("num_envs=3", "must start with one of env., ppo., hp., run."),
@@ -163,10 +167,15 @@ TINY = [
 ]
 
 
-def test_train_resume_and_eval_end_to_end(tmp_path, capsys):
+def test_train_resume_and_eval_end_to_end(tmp_path, capsys, monkeypatch):
     out = str(tmp_path / "run")
     argv = ["train", "--out", out, "--no-progress", "--set", *TINY]
-    assert cli.main([*argv, "run.budget_updates=1"]) == 0
+    # A Ctrl-C while the first checkpoint is written: it is finished, and the command exits with 130.
+    monkeypatch.setenv(interrupts.SIGINT_AT_ENV, "checkpoint")
+    assert cli.main([*argv, "run.budget_updates=2"]) == 130
+    monkeypatch.delenv(interrupts.SIGINT_AT_ENV)
+    captured = capsys.readouterr()
+    assert captured.err.count("interrupted") == 1 and "after 1 updates" in captured.out
     assert cli.main([*argv, "run.budget_updates=2"]) == 2  # an existing run needs --resume
     assert "pass --resume" in capsys.readouterr().err
     assert cli.main([*argv, "run.budget_updates=2", "--resume"]) == 0

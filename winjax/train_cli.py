@@ -149,6 +149,9 @@ def _preprocess(demos, env, config, hp):
 
 
 def cmd_train(args) -> int:
+    from winjax import interrupts
+
+    interrupts.point("startup")
     p = resolve_preset(args)
     out = args.out or os.path.join("out", f"train-{p.name}")
     if args.show:
@@ -224,7 +227,10 @@ def _print_summary(result) -> None:
 
     evals = result.evals
     timing = result.history["timing"]
-    rate = np.mean([t["env_steps_per_s"] for t in timing[1:] or timing]) if timing else float("nan")
+    if not timing:
+        print(f"winjax: stopped ({result.stop_reason}) before the first update")
+        return
+    rate = np.mean([t["env_steps_per_s"] for t in timing[1:] or timing])
     print(
         f"winjax: stopped ({result.stop_reason}) after {result.updates} updates, {result.env_steps:,} env "
         f"steps per seed; {rate:,.0f} env steps/s (learning included); compile {result.compile_s:.1f}s"
@@ -266,7 +272,7 @@ def cmd_eval(args) -> int:
     ck = load_checkpoint(args.checkpoint, args.step)
     env = ck.make_env()
     ppo = ck.ppo(env)
-    steps = args.steps or int(env.config.max_steps)
+    steps = int(env.config.max_steps) if args.steps is None else args.steps
     if (args.episodes is not None and args.episodes < 1) or steps < 1:
         raise ValueError("--episodes and --steps must be >= 1")
     keys = ck.eval_keys
