@@ -70,7 +70,7 @@ def call_by_call(compiled, args, steps: int, calls: int) -> dict:
 
 
 def measure(p, graph_mode: str | None, agents: int, episodes: int, steps: int, reps: int, calls: int) -> dict:
-    from winjax.bench.convergence import load_demos, warp_sized_for
+    from winjax.bench.convergence import bundled_demo_set, warp_sized_for
     from winjax.env import core, make_env
     from winjax.ppo import make_ppo
     from winjax.ppo.demo import demo_start_state
@@ -131,7 +131,7 @@ def measure(p, graph_mode: str | None, agents: int, episodes: int, steps: int, r
 
     keys = jax.random.split(jax.random.key(2), agents * episodes).reshape(agents, episodes)
     fresh = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
-    demos = load_demos(p, env)
+    demos = bundled_demo_set(p, env)
     hps = jax.tree.map(
         lambda *x: jnp.stack(x),
         *[

@@ -12,3 +12,30 @@ import jax  # noqa: E402
 jax.config.update("jax_compilation_cache_dir", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def demo_env():
+    """The C MuJoCo env short demonstrations are recorded and validated on."""
+    from winjax.env import EnvConfig, make_env
+
+    return make_env(EnvConfig(backend="c", max_steps=3000, nthread=1))
+
+
+@pytest.fixture(scope="session")
+def short_demo(demo_env):
+    """One real demonstration of about 550 control steps (a quick, skilled scripted expert), recorded
+    once per session, and its expert: cheap to replay, so the validator can run on it in tests."""
+    from winjax.demos.expert import ExpertStyle, ScriptedExpert
+    from winjax.demos.recorder import demos_from_recordings, record_headless
+
+    quick = ExpertStyle(
+        skill=1.0, target_steps=600, hover=0.15, lift=0.40, standoff=0.15, detour=0.1, tremor=0.0005
+    )
+    expert = ScriptedExpert(demo_env.scene, 0, style=quick)
+    rec = record_headless(demo_env, expert, 0)
+    assert rec.ok, rec.status
+    return demos_from_recordings(demo_env, [rec], "scripted", expert_seed=0), expert

@@ -4,6 +4,7 @@ Everything here runs on small synthetic sets (no physics): bad files are made by
 corrupting and editing a good one, many of them by hypothesis.
 """
 
+import dataclasses
 import json
 import os
 import zipfile
@@ -16,7 +17,7 @@ from hypothesis import strategies as st
 from winjax.demos import convert
 from winjax.demos.io import _write_npz, load_demos, save_demos
 from winjax.demos.schema import FIELD_BY_NAME, MODEL_SIZES, SCHEMA_VERSION, STORED, DemoError, Demos
-from winjax.scene import build_scene
+from winjax.scene import SceneConfig, build_scene
 
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -70,7 +71,7 @@ def tiny_meta(scene_hash) -> dict:
     return {
         "schema_version": SCHEMA_VERSION,
         "source": "scripted",
-        "scene": {"note": "synthetic"},
+        "scene": json.loads(json.dumps(dataclasses.asdict(SceneConfig()))),
         "scene_hash": scene_hash,
         "control_dt": 1 / 60,
         "recorder_version": "test",
@@ -276,8 +277,6 @@ def test_unknown_member_is_refused(scene_hash, tmp_path):
 
 
 def test_another_scene_version_is_refused(good_file):
-    from winjax.scene import SceneConfig
-
     other = build_scene(SceneConfig(window_mass=7.0))
     e = _expect(good_file, "metadata.scene_hash", scene=other)
     assert other.config_hash in e.expected and "make_bundled" in e.expected

@@ -1,8 +1,8 @@
 """The recorder (headless), the scripted expert and the validator on a short demonstration.
 
-One short demo (about 550 control steps: a quick, skilled expert) is recorded once per session on the
-C backend; the headless recorder fed its marker trajectory must reproduce it exactly, and the
-validator must accept it and reject tampered copies.
+One short demo (about 550 control steps: a quick, skilled expert; conftest.py's ``short_demo``) is
+recorded once per session on the C backend; the headless recorder fed its marker trajectory must
+reproduce it exactly, and the validator must accept it and reject tampered copies.
 """
 
 import dataclasses
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from winjax.demos import convert
-from winjax.demos.expert import ExpertStyle, ScriptedExpert
+from winjax.demos.expert import ScriptedExpert
 from winjax.demos.io import load_demos, save_demos
 from winjax.demos.recorder import (
     demos_from_recordings,
@@ -22,23 +22,6 @@ from winjax.demos.recorder import (
 from winjax.demos.schema import DemoError, Demos
 from winjax.demos.validate import format_report, validate
 from winjax.env import EnvConfig, make_env
-
-QUICK = ExpertStyle(
-    skill=1.0, target_steps=600, hover=0.15, lift=0.40, standoff=0.15, detour=0.1, tremor=0.0005
-)
-
-
-@pytest.fixture(scope="session")
-def demo_env():
-    return make_env(EnvConfig(backend="c", max_steps=3000, nthread=1))
-
-
-@pytest.fixture(scope="session")
-def short_demo(demo_env):
-    expert = ScriptedExpert(demo_env.scene, 0, style=QUICK)
-    rec = record_headless(demo_env, expert, 0)
-    assert rec.ok, rec.status
-    return demos_from_recordings(demo_env, [rec], "scripted", expert_seed=0), expert
 
 
 def test_scripted_expert_picks_up_and_installs(short_demo):

@@ -7,6 +7,12 @@ The notebook API::
     result = winjax.train(env, winjax.PPOConfig(), winjax.HParams.create(), key=jax.random.key(0))
     policy = winjax.load_policy("out/train-quick")
 
+and with demonstrations (checked and validated, then preprocessed as the paper does)::
+
+    p = winjax.preset("quick")
+    env = winjax.make_env(p.env)
+    demos = winjax.load_demos("demos", env, p.ppo, p.hp)
+
 Names are imported on first use (module ``__getattr__``), so ``import winjax`` and
 ``import winjax.runtime`` start no JAX: entry points set XLA flags before JAX starts.
 """
@@ -27,6 +33,7 @@ _EXPORTS = {
     "make_ppo": "winjax.ppo.train",
     "DemoSet": "winjax.ppo.demo",
     "demo_set_from_episodes": "winjax.ppo.demo",
+    "load_demos": "winjax.demos.loading",
     "train": "winjax.ppo.driver",
     "RunResult": "winjax.ppo.driver",
     "StopCriteria": "winjax.ppo.driver",

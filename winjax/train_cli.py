@@ -11,8 +11,6 @@ import json
 import os
 import sys
 
-DEMOSET_FIELDS = ("obs", "action", "reward", "value", "log_prob", "next_obs", "mask")
-
 
 def add_parsers(sub) -> None:
     """Adds the ``train`` and ``eval`` sub-parsers to ``sub`` (an ``add_subparsers`` result)."""
@@ -32,7 +30,15 @@ def add_parsers(sub) -> None:
     t.add_argument("--preset", choices=("quick", "paper", "gpu"), default="quick", help="base settings")
     t.add_argument("--out", default=None, help="output directory; None: out/train-<preset>")
     t.add_argument(
-        "--demos", default=None, help="demonstrations (mode M2): a .npz file or a folder of them (demos/)"
+        "--demos",
+        default=None,
+        help="demonstrations (mode M2): a .npz file or a folder of them (demos/), checked and replayed by "
+        "the validator first (winjax demos check)",
+    )
+    t.add_argument(
+        "--allow-unvalidated",
+        action="store_true",
+        help="train on demonstrations without the validator's replay (and on files of DemoSet rows)",
     )
     t.add_argument(
         "--demo-updates",
@@ -97,48 +103,17 @@ def resolve_preset(args):
 
 
 def load_demo_set(path: str, env, config, hp):
-    """A `DemoSet` from ``path``.
+    """Deprecated: `winjax.load_demos` (``winjax.demos.loading.load_demos``), which this calls."""
+    import warnings
 
-    Two formats: an ``.npz`` holding the `DemoSet` fields themselves (obs, action, reward, value,
-    log_prob, next_obs, mask), or a recorded demonstration set of `winjax.demos` (converted with the
-    paper's preprocessing into ``config.demo_slot`` rows per demonstration).
-    """
-    import numpy as np
+    from winjax.demos.loading import load_demos
 
-    from winjax.ppo.demo import DemoSet
-
-    if os.path.isdir(path):
-        from winjax.demos.bundled import load_bundled
-
-        return _preprocess(load_bundled(env, folder=path), env, config, hp)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"no such demonstration file: {path}")
-    with np.load(path, allow_pickle=False) as z:
-        names = set(z.files)
-        if set(DEMOSET_FIELDS) <= names:
-            arrays = {k: np.asarray(z[k]) for k in DEMOSET_FIELDS}
-            arrays["mask"] = arrays["mask"].astype(bool)
-            return DemoSet(**{k: np.asarray(v, np.float32) if k != "mask" else v for k, v in arrays.items()})
-    from winjax.demos.io import load_demos
-
-    return _preprocess(load_demos(path, env), env, config, hp)
-
-
-def _preprocess(demos, env, config, hp):
-    """The paper's preprocessing of recorded demos into ``config.demo_slot`` rows per demonstration."""
-    import numpy as np
-
-    from winjax.demos.preprocess import to_demo_set
-
-    demo_set, _ = to_demo_set(
-        demos,
-        np.asarray(env.consts.max_delta),
-        n_rows=config.demo_slot,
-        gamma=float(hp.gamma),
-        step_penalty=env.config.step_penalty,
-        env=env,
+    warnings.warn(
+        "winjax.train_cli.load_demo_set is deprecated: use winjax.load_demos",
+        DeprecationWarning,
+        stacklevel=2,
     )
-    return demo_set
+    return load_demos(path, env, config, hp)
 
 
 def cmd_train(args) -> int:
@@ -171,9 +146,12 @@ def cmd_train(args) -> int:
     env = make_env(p.env)
     demos = None
     if args.demos:
+        from winjax.demos.loading import load_demos
+
         if p.ppo.demo_slot == 0:
             raise ValueError("--demos needs a demo slot: add --set ppo.demo_slot=ROWS")
-        demos = load_demo_set(args.demos, env, p.ppo, p.hp)
+        # Before train() makes the output folder: bad demonstrations leave nothing behind.
+        demos = load_demos(args.demos, env, p.ppo, p.hp, allow_unvalidated=args.allow_unvalidated)
     else:
         # M1: no demos, so N has no effect; recorded as 0 so that the checkpoint says what ran.
         p = dataclasses.replace(p, hp=p.hp.replace(demo_updates=jax.numpy.zeros((), "int32")))

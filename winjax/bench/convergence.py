@@ -313,25 +313,19 @@ def agent_hparams(p: ConvergencePreset, settings: Sequence[Setting]) -> list[HPa
     return out
 
 
-def load_demos(p: ConvergencePreset, env):
-    """The preset's bundled demonstrations as the learner's `DemoSet` (None for M1 only)."""
+def bundled_demo_set(p: ConvergencePreset, env):
+    """The bundled demonstrations as the learner's `DemoSet` (`winjax.load_demos`), None for M1 only.
+
+    Every bundled demo goes on device; a setting's demo index is the bundled episode's number.
+    """
     if not p.demos:
         return None
-    from winjax.demos.bundled import load_bundled
-    from winjax.demos.preprocess import to_demo_set
+    from winjax.demos.bundled import BUNDLED_DIR
+    from winjax.demos.loading import load_demos
 
-    recorded = load_bundled(env)
-    if max(p.demos) >= recorded.num_episodes:
-        raise ValueError(f"preset {p.name} uses demo {max(p.demos)} but {recorded.num_episodes} are bundled")
-    # Every bundled demo goes on device; a setting's demo index is the bundled episode's number.
-    demo_set, _ = to_demo_set(
-        recorded,
-        np.asarray(env.consts.max_delta),
-        n_rows=p.ppo.demo_slot,
-        gamma=float(p.hp.gamma),
-        step_penalty=env.config.step_penalty,
-        env=env,
-    )
+    demo_set = load_demos(BUNDLED_DIR, env, p.ppo, p.hp)
+    if max(p.demos) >= demo_set.num_demos:
+        raise ValueError(f"preset {p.name} uses demo {max(p.demos)} but {demo_set.num_demos} are bundled")
     return demo_set
 
 
@@ -480,7 +474,7 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
 
     env = make_env(warp_sized(p))
     settings = p.settings()
-    demos = load_demos(p, env)
+    demos = bundled_demo_set(p, env)
     agents = [(s, k) for s in settings for k in range(p.seeds)]
     hps = agent_hparams(p, [s for s, _ in agents])
     run = {"env": env, "settings": settings, "agents": agents, "groups": [], "warmup_s": warm_up(env)}

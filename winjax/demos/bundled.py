@@ -6,13 +6,14 @@ import hashlib
 import json
 import os
 
-from winjax.demos.io import load_demos
+from winjax.demos.io import MAX_BYTES, load_demos
 from winjax.demos.schema import DemoError, Demos, concat_episodes
 
 BUNDLED_DIR = os.path.join(
     os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "demos"
 )
 MANIFEST = "manifest.json"
+MAX_MANIFEST_BYTES = 1 << 20
 
 
 def sha256(path: str) -> str:
@@ -24,26 +25,50 @@ def sha256(path: str) -> str:
 
 
 def read_manifest(folder: str = BUNDLED_DIR) -> dict:
-    """The manifest: per file its sha256, seed, length, key states, validator score and size."""
+    """The manifest: per file its sha256, seed, length, key states, validator score and size.
+
+    Raises `DemoError` naming ``manifest.json`` and the field if it is missing or malformed.
+    """
     path = os.path.join(folder, MANIFEST)
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: no demonstration manifest (run demos/make_bundled.py)")
-    with open(path) as f:
-        return json.load(f)
+        raise DemoError(path, "file", "a demonstration manifest (run demos/make_bundled.py)", "no such file")
+    size = os.path.getsize(path)
+    if size > MAX_MANIFEST_BYTES:
+        raise DemoError(path, "file", f"at most {MAX_MANIFEST_BYTES} bytes", f"{size} bytes")
+    try:
+        with open(path, encoding="utf-8") as f:
+            manifest = json.load(f)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DemoError(path, "file", "a UTF-8 JSON object", f"{type(e).__name__}: {e}") from None
+    files = manifest.get("files") if isinstance(manifest, dict) else None
+    if not isinstance(files, list) or not files:
+        raise DemoError(path, "files", "a non-empty list of {file, sha256} entries", f"{files!r:.60}")
+    for i, entry in enumerate(files):
+        name = entry.get("file") if isinstance(entry, dict) else None
+        if not isinstance(name, str) or os.path.basename(name) != name or not name.endswith(".npz"):
+            raise DemoError(
+                path, f"files[{i}].file", "the name of an .npz file in the folder", f"{name!r:.60}"
+            )
+        if not isinstance(entry.get("sha256"), str):
+            raise DemoError(path, f"files[{i}].sha256", "a hex digest", f"{entry.get('sha256')!r:.60}")
+    return manifest
 
 
 def bundled_paths(folder: str = BUNDLED_DIR, verify: bool = True) -> list[str]:
-    """The bundled files in manifest order; with ``verify``, each file's checksum is checked."""
-    manifest = read_manifest(folder)
+    """The files of a folder's manifest, in its order; with ``verify``, each file's checksum is checked
+    (after its size, so that no huge file is read)."""
     paths = []
-    for entry in manifest["files"]:
+    for entry in read_manifest(folder)["files"]:
         path = os.path.join(folder, entry["file"])
         if verify:
             if not os.path.isfile(path):
-                raise DemoError(path, "file", "the bundled file listed in the manifest", "no such file")
+                raise DemoError(path, "file", f"the file {MANIFEST} lists", "no such file")
+            size = os.path.getsize(path)
+            if size > MAX_BYTES:
+                raise DemoError(path, "file", f"at most {MAX_BYTES} bytes", f"{size} bytes")
             found = sha256(path)
             if found != entry["sha256"]:
-                raise DemoError(path, "sha256", entry["sha256"], found)
+                raise DemoError(path, "sha256", f"{entry['sha256']} (as {MANIFEST} lists)", found)
         paths.append(path)
     return paths
 

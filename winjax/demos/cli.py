@@ -53,22 +53,41 @@ def cmd_record(args) -> int:
     return 0
 
 
-def cmd_check(args) -> int:
-    from winjax.demos.schema import DemoError
-    from winjax.demos.validate import format_report, validate_file
+def _check_env():
+    """The env files are checked against (the bundled demos' settings: the default scene)."""
+    from winjax.demos.bundled import bundled_env_config
+    from winjax.demos.loading import _replay_env
 
-    env = _env(20000)
+    return _replay_env(bundled_env_config())
+
+
+def cmd_check(args) -> int:
+    """The checks ``winjax train --demos`` runs (`winjax.demos.loading.check_demos`), with the reports."""
+    import dataclasses
+
+    from winjax.demos.loading import check_demos
+    from winjax.demos.schema import DemoError
+    from winjax.demos.validate import format_report
+
+    env = _check_env()
     worst, out = 0, {}
     for path in args.files:
         try:
-            reports = validate_file(env, path, state_tol=args.tol)
+            checked = check_demos(path, env, state_tol=args.tol)
         except DemoError as e:
-            print(f"winjax demos check: {e}", file=sys.stderr)
+            print(f"winjax: error: {e}", file=sys.stderr)
             worst = max(worst, 2)
             continue
-        print(format_report(reports, path))
-        out[path] = [r.__dict__ for r in reports]
-        if not all(r.usable for r in reports):
+        files = list(dict.fromkeys(f for f, _ in checked.sources))
+        for f in files:
+            reports = [
+                dataclasses.replace(r, episode=e)
+                for (g, e), r in zip(checked.sources, checked.reports, strict=True)
+                if g == f
+            ]
+            print(format_report(reports, f))
+            out[f] = [r.__dict__ for r in reports]
+        if checked.unusable():
             worst = max(worst, 1)
     if args.json:
         with open(args.json, "w") as f:
@@ -113,12 +132,25 @@ def _is_npz(path: str) -> bool:
 
 
 def cmd_import(args) -> int:
-    """A foreign file (robomimic, Minari, CSV) into winjax's checked .npz: ``convert`` with that direction."""
+    """A foreign file (robomimic, Minari, CSV) into winjax's checked .npz.
+
+    The set's metadata must describe the current scene and usable task settings
+    (`winjax.demos.loading.check_claims`), as ``winjax train --demos`` and ``winjax demos check``
+    require: no file is written that they would refuse as malformed.
+    """
+    from winjax.demos.io import save_demos
+    from winjax.demos.loading import check_claims
+
     if _is_npz(args.src):
         raise ValueError(f"{args.src}: already a winjax .npz; `winjax demos check` validates it")
     if not _is_npz(args.out):
         raise ValueError(f"--out {args.out}: demos import writes a winjax .npz (a path ending in .npz)")
-    return cmd_convert(argparse.Namespace(src=args.src, dst=args.out, to="npz", episode=0))
+    env = _check_env()
+    demos = _read_any(args.src, env)
+    check_claims(demos, env, args.src)
+    out = save_demos(args.out, demos)
+    print(f"wrote {out} ({demos.num_episodes} episode(s))")
+    return 0
 
 
 def cmd_export(args) -> int:
@@ -188,7 +220,7 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
     c = sub.add_parser(
         "check", help="validate demonstration files (replay, events, quality)", formatter_class=fmt
     )
-    c.add_argument("files", nargs="+")
+    c.add_argument("files", nargs="+", help=".npz files or folders of them (as train --demos reads them)")
     c.add_argument("--tol", type=float, default=1e-4, help="largest replay-vs-log state difference")
     c.add_argument("--json", default=None, help="also write the reports here")
     c.set_defaults(fn=cmd_check)

@@ -29,10 +29,12 @@ import tempfile
 import mujoco
 import numpy as np
 
-from winjax.demos.io import atomic_path
+from winjax.demos.io import atomic_path, parse_metadata
 from winjax.demos.schema import (
+    ACT_SIZE,
     ARM_Q,
     FIELD_BY_NAME,
+    OBS_SIZE,
     STORED,
     WINDOW_Q,
     DemoError,
@@ -42,6 +44,7 @@ from winjax.demos.schema import (
 )
 
 _WINJAX = "winjax"
+OBS_COLUMNS = OBS_SIZE  # the paper's 21-number state
 
 
 def _h5py():
@@ -58,10 +61,11 @@ def _episode_fields(demos: Demos, e: int) -> dict[str, np.ndarray]:
 
 
 def _from_episode_fields(fields: list[dict], source: str) -> dict:
-    for i, f in enumerate(fields):
+    for f in fields:
         for name in STORED:
             if name != "offsets" and name not in f:
-                raise DemoError(source, name, f"episode {i}: a stored field", "none (missing)")
+                # The words of the .npz reader's error (schema.with_derived): one message per fault.
+                raise DemoError(source, name, "a stored array", "none (missing)")
     return concat_episodes(fields)
 
 
@@ -98,8 +102,75 @@ def export_robomimic(demos: Demos, path: str) -> str:
     return os.path.abspath(path)
 
 
+def _dataset(path: str, group, name: str, where: str) -> np.ndarray:
+    """``group[name]`` read whole; `DemoError` naming ``where/name`` if it is absent or unreadable."""
+    if name not in group:
+        raise DemoError(path, f"{where}/{name}", "a dataset", "none (missing)")
+    item = group[name]
+    if not hasattr(item, "dtype"):
+        raise DemoError(path, f"{where}/{name}", "a dataset", f"a {type(item).__name__}")
+    if item.dtype.kind not in "biuf":
+        raise DemoError(path, f"{where}/{name}", "numbers", f"dtype {item.dtype}")
+    try:
+        return np.asarray(item[()])
+    except Exception as e:  # noqa: BLE001 (h5py raises OSError, KeyError, ... for damaged files)
+        raise DemoError(path, f"{where}/{name}", "a readable dataset", f"{type(e).__name__}: {e}") from None
+
+
+def _demo_groups(path: str, data) -> list[str]:
+    names = []
+    for k in data:
+        if not k.startswith("demo_"):
+            continue
+        if not k[5:].isdigit():
+            raise DemoError(path, f"data/{k}", "groups named demo_<number>", repr(k))
+        names.append(k)
+    if not names:
+        raise DemoError(path, "data/demo_*", "at least one demo group", "none")
+    return sorted(names, key=lambda k: int(k[5:]))
+
+
+def _states_of(path: str, g, k: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """A foreign episode's states f32[T+1, 21] and actions f32[T, 7] (or None), their columns checked."""
+    where = f"data/{k}"
+    if "obs" not in g or "state" not in g["obs"]:
+        raise DemoError(path, f"{where}/obs/state", "the 21-number state per step", "none (missing)")
+    obs = _dataset(path, g["obs"], "state", f"{where}/obs")
+    if obs.ndim != 2 or obs.shape[1] != OBS_COLUMNS or len(obs) < 2:
+        raise DemoError(
+            path,
+            f"{where}/obs/state",
+            f"shape (T, {OBS_COLUMNS}), T >= 2 (the paper's state)",
+            f"shape {obs.shape}",
+        )
+    obs = obs.astype(np.float32)
+    last = obs[-1]
+    if "next_obs" in g and "state" in g["next_obs"]:
+        nxt = _dataset(path, g["next_obs"], "state", f"{where}/next_obs")
+        if nxt.shape != obs.shape:
+            raise DemoError(
+                path, f"{where}/next_obs/state", f"shape {obs.shape} (as obs/state)", f"shape {nxt.shape}"
+            )
+        last = nxt[-1].astype(np.float32)
+    actions = None
+    if "actions" in g:
+        actions = _dataset(path, g, "actions", where)
+        if actions.shape != (len(obs), ACT_SIZE):
+            raise DemoError(
+                path,
+                f"{where}/actions",
+                f"shape {(len(obs), ACT_SIZE)} (one per state)",
+                f"shape {actions.shape}",
+            )
+        actions = actions.astype(np.float32)
+    return np.concatenate([obs, last[None]]), actions
+
+
 def import_robomimic(path: str, env=None) -> Demos:
-    """Reads a robomimic HDF5 file: exactly, if winjax wrote it; else from its states (needs ``env``)."""
+    """Reads a robomimic HDF5 file: exactly, if winjax wrote it; else from its states (needs ``env``).
+
+    Every dataset is checked (presence, dtype, columns) before anything is computed from it.
+    """
     h5py = _h5py()
     path = str(path)
     if not os.path.isfile(path):
@@ -112,16 +183,16 @@ def import_robomimic(path: str, env=None) -> Demos:
         if "data" not in f:
             raise DemoError(path, "data", "a 'data' group (robomimic layout)", "none (missing)")
         data = f["data"]
-        names = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
-        if not names:
-            raise DemoError(path, "data/demo_*", "at least one demo group", "none")
+        names = _demo_groups(path, data)
         if "winjax_metadata" in data.attrs:
-            meta = json.loads(data.attrs["winjax_metadata"])
+            raw = data.attrs["winjax_metadata"]
+            meta = parse_metadata(raw if isinstance(raw, (str, bytes)) else repr(raw), path)
             fields = []
             for k in names:
                 if _WINJAX not in data[k]:
                     raise DemoError(path, f"data/{k}/{_WINJAX}", "winjax's stored fields", "none (missing)")
-                fields.append({n: data[k][_WINJAX][n][()] for n in data[k][_WINJAX]})
+                w = data[k][_WINJAX]
+                fields.append({n: _dataset(path, w, n, f"data/{k}/{_WINJAX}") for n in w if n in STORED})
             return Demos.create(_from_episode_fields(fields, path), meta, source=path)
         if env is None:
             raise DemoError(
@@ -132,15 +203,8 @@ def import_robomimic(path: str, env=None) -> Demos:
             )
         episodes = []
         for k in names:
-            g = data[k]
-            if "obs/state" in g:
-                obs = np.asarray(g["obs/state"][()], np.float32)
-                last = np.asarray(g["next_obs/state"][-1], np.float32) if "next_obs/state" in g else obs[-1]
-                states = np.concatenate([obs, last[None]])
-            else:
-                raise DemoError(path, f"data/{k}/obs/state", "the 21-number state per step", "none (missing)")
-            actions = np.asarray(g["actions"][()], np.float32) if "actions" in g else None
-            episodes.append(episode_from_states(env, states, actions=actions, source=f"{path}:{k}"))
+            states, actions = _states_of(path, data[k], k)
+            episodes.append(episode_from_states(env, states, actions=actions, source=f"{path}:data/{k}"))
         return Demos.create(
             concat_episodes(episodes),
             make_metadata(env, "robomimic", replayable=False, imported_from=path),
@@ -288,6 +352,10 @@ def episode_from_states(env, states: np.ndarray, actions=None, source: str = "<s
     not given, the joint changes / max_delta, clipped to [-1, 1]; joint targets the next angles.
     """
     states = np.asarray(states, np.float32)
+    if states.ndim != 2 or states.shape[1] != OBS_SIZE:
+        raise DemoError(
+            source, "states", f"shape (T + 1, {OBS_SIZE}) (the paper's state)", f"shape {states.shape}"
+        )
     if not np.all(np.isfinite(states)):
         bad = np.argwhere(~np.isfinite(states))[0]
         raise DemoError(

@@ -9,7 +9,9 @@ naming the file, the field, what was expected and what was found.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
+import math
 import os
 import tempfile
 import zipfile
@@ -72,16 +74,12 @@ def _write_npz(path: str, arrays: dict) -> None:
                 np.lib.format.write_array(f, np.ascontiguousarray(arrays[name]), allow_pickle=False)
 
 
-def load_demos(path: str, scene=None, max_bytes: int = MAX_BYTES) -> Demos:
-    """Reads and checks a demonstration set.
+def npz_members(path: str, max_bytes: int = MAX_BYTES) -> set[str]:
+    """The array names of the ``.npz`` archive ``path``, after checking its size, before expanding it.
 
-    Args:
-        path: the ``.npz`` file.
-        scene: a `winjax.scene.Scene` or `winjax.env.Env`; if given, the file's ``scene_hash`` must
-            be this scene's ``config_hash`` (demos of another scene version replay differently).
-        max_bytes: the largest file, and the largest expanded content, accepted.
+    Raises `DemoError` (field ``file``) for a missing file, a file or expanded content larger than
+    ``max_bytes`` (checked before anything is read), and anything that is not a zip archive.
     """
-    path = str(path)
     if not os.path.isfile(path):
         raise DemoError(path, "file", "an existing .npz file", "no such file")
     size = os.path.getsize(path)
@@ -97,12 +95,18 @@ def load_demos(path: str, scene=None, max_bytes: int = MAX_BYTES) -> Demos:
         raise DemoError(
             path, "file", f"at most {max_bytes} bytes of arrays", f"{expanded} bytes when expanded"
         )
-    members = {i.filename[:-4] if i.filename.endswith(".npy") else i.filename for i in infos}
-    unknown = sorted(members - set(STORED) - {METADATA_KEY})
+    return {i.filename[:-4] if i.filename.endswith(".npy") else i.filename for i in infos}
+
+
+def read_npz(path: str, allowed, max_bytes: int = MAX_BYTES) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` archive ``path``, each of them one of the names ``allowed``.
+
+    Pickled (object) arrays are refused; any problem raises `DemoError` naming the file and member.
+    """
+    members = npz_members(path, max_bytes)
+    unknown = sorted(members - set(allowed))
     if unknown:
-        raise DemoError(
-            path, unknown[0], f"only the fields {', '.join(STORED)} and {METADATA_KEY}", "an unknown member"
-        )
+        raise DemoError(path, unknown[0], f"only the fields {', '.join(allowed)}", "an unknown member")
     arrays = {}
     try:
         npz = np.load(path, allow_pickle=False)
@@ -114,13 +118,39 @@ def load_demos(path: str, scene=None, max_bytes: int = MAX_BYTES) -> Demos:
                 arrays[name] = npz[name]
             except Exception as e:  # noqa: BLE001
                 raise DemoError(path, name, "a readable array", f"{type(e).__name__}: {e}") from None
+    return arrays
+
+
+def parse_metadata(raw: bytes, source: str, field: str = "metadata") -> dict:
+    """The JSON metadata ``raw`` (bytes or str) as a dict; `DemoError` if it is not UTF-8 JSON."""
+    try:
+        return json.loads(raw.decode() if isinstance(raw, bytes) else raw)
+    except (ValueError, UnicodeDecodeError, TypeError, AttributeError) as e:
+        raise DemoError(source, field, "a UTF-8 JSON object", f"{type(e).__name__}: {e}") from None
+
+
+def load_demos(path: str, scene=None, max_bytes: int = MAX_BYTES) -> Demos:
+    """Reads and checks a demonstration set.
+
+    Args:
+        path: the ``.npz`` file.
+        scene: a `winjax.scene.Scene` or `winjax.env.Env`; if given, the file's metadata must
+            describe this scene (`check_scene`: demos of another scene version replay differently).
+        max_bytes: the largest file, and the largest expanded content, accepted.
+    """
+    path = str(path)
+    arrays = read_npz(path, (*STORED, METADATA_KEY), max_bytes)
     meta_bytes = arrays.pop(METADATA_KEY, None)
     if meta_bytes is None:
         raise DemoError(path, "metadata", "a JSON object under __metadata__", "none (missing)")
-    try:
-        meta = json.loads(np.asarray(meta_bytes, np.uint8).tobytes().decode())
-    except (ValueError, UnicodeDecodeError, TypeError) as e:
-        raise DemoError(path, "metadata", "UTF-8 JSON", f"{type(e).__name__}: {e}") from None
+    if meta_bytes.dtype != np.uint8 or meta_bytes.ndim != 1:
+        raise DemoError(
+            path,
+            "metadata",
+            "UTF-8 JSON bytes (uint8[n]) under __metadata__",
+            f"{meta_bytes.dtype}{list(meta_bytes.shape)}",
+        )
+    meta = parse_metadata(meta_bytes.tobytes(), path)
     demos = Demos.create(arrays, meta, source=path)
     if scene is not None:
         check_scene(demos, scene, path)
@@ -128,9 +158,15 @@ def load_demos(path: str, scene=None, max_bytes: int = MAX_BYTES) -> Demos:
 
 
 def check_scene(demos: Demos, scene, source: str = "<memory>") -> None:
-    """Raises `DemoError` if the set was recorded on another scene than ``scene`` (Scene or Env)."""
+    """Raises `DemoError` unless the set's metadata describes ``scene`` (a Scene or Env).
+
+    The hash alone is not enough: a file may carry the current scene's hash and claim another
+    control rate. So every field of ``metadata.scene`` must equal the scene's, and
+    ``metadata.control_dt`` its control period.
+    """
     scene = getattr(scene, "scene", scene)
-    found = demos.metadata.get("scene_hash")
+    meta = demos.metadata
+    found = meta.get("scene_hash")
     if found != scene.config_hash:
         raise DemoError(
             source,
@@ -138,4 +174,26 @@ def check_scene(demos: Demos, scene, source: str = "<memory>") -> None:
             f"{scene.config_hash} (the current scene; re-record or regenerate the demonstrations "
             "with demos/make_bundled.py after a scene change)",
             f"{found}",
+        )
+    claimed = meta.get("scene")
+    if not isinstance(claimed, dict):
+        raise DemoError(
+            source, "metadata.scene", "the SceneConfig fields as a JSON object", f"{claimed!r:.60}"
+        )
+    # Through JSON, so that tuples compare with the lists a file holds and floats keep every bit.
+    actual = json.loads(json.dumps(dataclasses.asdict(scene.config)))
+    for name, want in actual.items():
+        if name not in claimed:
+            raise DemoError(source, f"metadata.scene.{name}", f"{want!r} (the scene's)", "none (missing)")
+        if claimed[name] != want:
+            raise DemoError(
+                source, f"metadata.scene.{name}", f"{want!r} (the scene's)", f"{claimed[name]!r:.60}"
+            )
+    dt = meta.get("control_dt")
+    if not math.isclose(dt, scene.config.control_dt, rel_tol=1e-9):
+        raise DemoError(
+            source,
+            "metadata.control_dt",
+            f"{scene.config.control_dt!r} (the scene's control period)",
+            f"{dt!r}",
         )

@@ -28,6 +28,8 @@ class DemoError(ValueError):
     """Bad demonstration data: names the file, the field, what was expected and what was found."""
 
     def __init__(self, source: str, field: str, expected: str, found: str):
+        # One line whatever a library's message held: the CLI prints it as the whole error.
+        expected, found = " ".join(str(expected).split()), " ".join(str(found).split())
         self.source, self.field, self.expected, self.found = str(source), field, expected, found
         super().__init__(f"{source}: field '{field}': expected {expected}, found {found}")
 
