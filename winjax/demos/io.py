@@ -180,8 +180,10 @@ def check_scene(demos: Demos, scene, source: str = "<memory>") -> None:
         raise DemoError(
             source, "metadata.scene", "the SceneConfig fields as a JSON object", f"{claimed!r:.60}"
         )
-    # Through JSON, so that tuples compare with the lists a file holds and floats keep every bit.
+    # Both through JSON, so that tuples (a set in memory) compare with lists (a file) and floats keep
+    # every bit.
     actual = json.loads(json.dumps(dataclasses.asdict(scene.config)))
+    claimed = json.loads(json.dumps(claimed, default=repr))
     for name, want in actual.items():
         if name not in claimed:
             raise DemoError(source, f"metadata.scene.{name}", f"{want!r} (the scene's)", "none (missing)")
