@@ -196,7 +196,7 @@ def cmd_convergence(args) -> int:
         # Progress lines to stderr; the report to stdout.
         print(
             line,
-            file=sys.stderr if line.startswith(("winjax:", "brax:", "pybullet")) else sys.stdout,
+            file=sys.stderr if line.startswith(("winjax:", "brax:", "pybullet", "sb3")) else sys.stdout,
             flush=True,
         )
 

@@ -101,7 +101,7 @@ class ConvergencePreset:
             group's batch, so it gets a wider one.
         brax: run brax's PPO on the same env with the lone agent's learner (``solo_ppo`` or ``ppo``), for
             ``brax_budget_updates`` updates.
-        pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
+        pybullet_budget_s: train each SB3 peer (PyBullet + SB3, SB3 on winjax's physics) this long (None: not run).
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
         strategies: demo strategies compared, all in one compiled program (`union_strategy`); M1's
             setting is labelled with the first.
@@ -734,6 +734,11 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     return out
 
 
+# The peers in the report: brax's PPO (on winjax's env), PyBullet + SB3 (the paper's stack), and SB3 on
+# winjax's physics.
+PEERS = ("brax", "pybullet", "sb3_winjax")
+
+
 def run_pybullet(p: ConvergencePreset, log=print) -> dict:
     """The seed's own stack (PyBullet + Stable-Baselines3 PPO) on this CPU, if installed (extra ``peers``)."""
     try:
@@ -750,14 +755,42 @@ def run_pybullet(p: ConvergencePreset, log=print) -> dict:
         patience=c.patience,
         max_steps=p.env.max_steps,
     )
-    # The same definition as winjax's: the first eval from which the criterion holds `patience` evals.
+    log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
+    return _sb3_times(res, c)
+
+
+def run_sb3_winjax(p: ConvergencePreset, log=print) -> dict:
+    """SB3's PPO on winjax's own physics, with the PyBullet peer's task, settings and budget, if
+    installed (extra ``peers``): beside PyBullet + SB3 it separates the simulator from the learner."""
+    try:
+        import stable_baselines3  # noqa: F401
+
+        from winjax.bench import sb3_peer
+    except ImportError as e:
+        return {"skipped": f"SB3 peer unavailable ({e}); pip install -e '.[peers]'"}
+    c = p.criteria
+    res = sb3_peer.train(
+        sb3_peer.peer_env_config(p.env.max_steps, p.env.scene),
+        budget_s=p.pybullet_budget_s,
+        seed=0,
+        eval_every_steps=c.eval_every * p.ppo.env_steps_per_update,
+        eval_episodes=c.eval_episodes,
+        success_threshold=c.success_rate,
+        patience=c.patience,
+    )
+    log(f"sb3+winjax physics: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
+    return _sb3_times(res, c)
+
+
+def _sb3_times(res: dict, c) -> dict:
+    """An SB3 peer's record with the time to success as winjax's is defined (the first eval from
+    which the criterion holds ``patience`` evals) and its training rate."""
     evals = res.get("evals") or []
     i = stats.first_sustained([e.get("success_rate") for e in evals], c.success_rate, c.patience)
     res["time_to_success"] = (
         None if i is None else {"env_steps": evals[i]["env_steps"], "wall_s": evals[i]["wall_s"]}
     )
     res["env_steps_per_s"] = res.get("train_steps_per_s")
-    log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
     return res
 
 
@@ -822,7 +855,7 @@ def report(p: ConvergencePreset, results: dict) -> str:
     )
     if "solo" in results:
         lines.append(_solo_line(results["solo"]))
-    for peer in ("brax", "pybullet"):
+    for peer in PEERS:
         if peer in results:
             r = results[peer]
             if "skipped" in r:
@@ -841,7 +874,7 @@ def peer_ratio(results: dict, peer: str) -> dict | None:
     """How much sooner winjax reached success than ``peer`` in wall-clock, from a results dict.
 
     winjax's time is its lone agent's (``solo``) where there is one, else the base seed's M1 agent's,
-    compile included; brax's includes its compile; PyBullet + SB3's is its training time. A peer that
+    compile included; brax's includes its compile; the SB3 peers' is their training time. A peer that
     never reached it gives a lower bound (its censored time). None where winjax never reached it.
     """
     solo = results.get("solo") or {}
@@ -1017,8 +1050,9 @@ def run(
             results["brax"] = {"skipped": f"{type(e).__name__}: {e}"}
     if peers and p.pybullet_budget_s:
         results["pybullet"] = run_pybullet(p, log)
+        results["sb3_winjax"] = run_sb3_winjax(p, log)
     results["wall_s_total"] = time.perf_counter() - t0
-    ratios = {k: peer_ratio(results, k) for k in ("brax", "pybullet") if k in results}
+    ratios = {k: peer_ratio(results, k) for k in PEERS if k in results}
     if any(ratios.values()):
         results["peer_ratios"] = {k: v for k, v in ratios.items() if v}
     results = _finite(results)

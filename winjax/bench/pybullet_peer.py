@@ -22,19 +22,20 @@ The module imports neither JAX nor winjax: winjax's numbers are copied below and
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
-import platform
 import sys
-import time
 
 import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import pybullet_data
 
+from winjax.bench import sb3_runner
 from winjax.bench.provenance import versions as _versions
+from winjax.bench.sb3_runner import EVAL_SEED_BASE, SB3_DEFAULTS, device_info, evaluate  # noqa: F401
 
 # --- winjax's task numbers (winjax/scene/config.py, winjax/env/config.py); tests check they agree ----------
 IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
@@ -65,7 +66,6 @@ ROTATION_SHAPING_WEIGHT = 1.0  # EnvConfig.shaped(): w_rot = 1 [reward per radia
 
 EE_LINK = 6  # pybullet index of lbr_iiwa_link_7 (the flange link)
 ARM_LINKS = tuple(range(-1, 7))  # base (-1) and links 1-7: the bodies a collision counts (the tool has none)
-EVAL_SEED_BASE = 1_000_000  # eval episode i starts from reset(seed=EVAL_SEED_BASE + i), whatever the run seed
 
 
 # --- quaternions (w, x, y, z), as winjax/env/geometry.py ---------------------------------------------------
@@ -369,76 +369,13 @@ class PyBulletWindowEnv(gym.Env):
 def measure_env_rate(seconds: float = 10.0, seed: int = 0, **env_kwargs) -> float:
     """Env (control) steps per second of one `PyBulletWindowEnv` under uniform random actions, resets included."""
     env = PyBulletWindowEnv(**env_kwargs)
-    rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    steps, t0 = 0, time.perf_counter()
-    while True:
-        _, _, term, trunc, _ = env.step(rng.uniform(-1.0, 1.0, 7))
-        steps += 1
-        if term or trunc:
-            env.reset()
-        if steps % 64 == 0 and time.perf_counter() - t0 >= seconds:
-            break
-    rate = steps / (time.perf_counter() - t0)
+    rate = sb3_runner.measure_env_rate(env, seconds, seed)
     env.close()
     return rate
 
 
-def evaluate(policy_fn, env: PyBulletWindowEnv, episodes: int, seed_base: int = EVAL_SEED_BASE) -> dict:
-    """Runs ``policy_fn(obs) -> action`` from the fixed starts ``reset(seed=seed_base + i)``, i < episodes."""
-    rows = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed_base + i)
-        ret = task_ret = 0.0
-        length, done, info = 0, False, {}
-        while not done:
-            obs, r, term, trunc, info = env.step(policy_fn(obs))
-            ret += r
-            task_ret += info["task_reward"]
-            length += 1
-            done = term or trunc
-        rows.append((info["installed"], info["grasped"], info["collided"], ret, task_ret, length))
-    a = np.array(rows, float)
-    return dict(
-        success_rate=float(a[:, 0].mean()),
-        pickup_rate=float(a[:, 1].mean()),
-        collision_rate=float(a[:, 2].mean()),
-        mean_return=float(a[:, 3].mean()),
-        mean_task_return=float(a[:, 4].mean()),
-        mean_length=float(a[:, 5].mean()),
-    )
-
-
 def versions() -> dict:
     return _versions(("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"))
-
-
-def device_info(note: str | None = None) -> dict:
-    n = os.cpu_count()
-    return {
-        "device": f"{n}-core CPU",
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": n,
-        "platform": platform.platform(),
-        "host": platform.node(),
-        "note": note,
-    }
-
-
-SB3_DEFAULTS = dict(
-    # The batch shape of winjax's quick preset: 2048 rows per update, 4 minibatches (512), 4 epochs.
-    n_steps_total=2048,
-    batch_size=512,
-    n_epochs=4,
-    learning_rate=1e-3,
-    gamma=0.98,
-    gae_lambda=0.95,
-    clip_range=0.2,
-    ent_coef=0.0,
-    vf_coef=0.5,
-    max_grad_norm=0.5,
-    log_std_init=-0.5,
-)
 
 
 def train(
@@ -459,125 +396,29 @@ def train(
     verbose: bool = True,
     **sb3_overrides,
 ) -> dict:
-    """Trains SB3 PPO on `PyBulletWindowEnv` until ``budget_s`` seconds of training or the threshold.
-
-    The training clock counts rollouts and updates, not evals. An eval (deterministic policy, the same
-    ``eval_episodes`` starts every time) runs before training and after every ``eval_every_steps`` env steps;
-    the run stops once ``success_rate >= success_threshold`` on ``patience`` consecutive evals
-    (``time_to_threshold_s``: the training clock at the last of them) or when the clock passes ``budget_s``
-    (checked every env step; the run is then censored at the budget). ``sb3_overrides``: keys of
-    ``SB3_DEFAULTS``. ``env_rate_s`` > 0 measures `measure_env_rate` first for that long.
-
-    ``threads``: torch's intra-op threads. One env feeds the (64, 64) MLPs one row at a time, and on the
-    2-core CPU one thread trained 1.3-2.2x faster than two (475 and 680 vs 354 and 309 steps/s, alternating
-    in one process while other jobs loaded the machine): two threads only add synchronisation.
-    """
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    unknown = set(sb3_overrides) - set(SB3_DEFAULTS)
-    if unknown:
-        raise TypeError(f"unknown SB3 settings {sorted(unknown)}; allowed: {sorted(SB3_DEFAULTS)}")
-    hp = dict(SB3_DEFAULTS, **sb3_overrides)
-    n_steps = hp["n_steps_total"] // n_envs
-    if n_steps * n_envs % hp["batch_size"]:
-        raise ValueError(f"batch_size {hp['batch_size']} must divide n_steps * n_envs = {n_steps * n_envs}")
-    torch.set_num_threads(threads)
+    """Trains SB3 PPO on `PyBulletWindowEnv` (`winjax.bench.sb3_runner.train_sb3`, which says how the
+    run is clocked, evaluated and stopped). ``env_rate_s`` > 0 measures `measure_env_rate` first."""
     env_kwargs = dict(max_steps=max_steps, shaped=shaped)
     env_rate = measure_env_rate(env_rate_s, seed=seed, **env_kwargs) if env_rate_s > 0 else None
-    load0 = os.getloadavg()
-
-    venv = make_vec_env(
-        PyBulletWindowEnv, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=DummyVecEnv
-    )
-    venv = VecNormalize(venv, norm_obs=normalize_obs, norm_reward=False, clip_obs=10.0, gamma=hp["gamma"])
-    model = PPO(
-        "MlpPolicy",
-        venv,
-        n_steps=n_steps,
-        batch_size=hp["batch_size"],
-        n_epochs=hp["n_epochs"],
-        learning_rate=hp["learning_rate"],
-        gamma=hp["gamma"],
-        gae_lambda=hp["gae_lambda"],
-        clip_range=hp["clip_range"],
-        ent_coef=hp["ent_coef"],
-        vf_coef=hp["vf_coef"],
-        max_grad_norm=hp["max_grad_norm"],
-        policy_kwargs=dict(
-            net_arch=dict(pi=[64, 64], vf=[64, 64]),
-            activation_fn=torch.nn.Tanh,
-            log_std_init=hp["log_std_init"],
-        ),
-        device="cpu",
-        seed=seed,
-        verbose=0,
-    )
     eval_env = PyBulletWindowEnv(**env_kwargs)
-
-    def policy_fn(obs):
-        o = venv.normalize_obs(obs[None]) if normalize_obs else obs[None]
-        return model.predict(o, deterministic=True)[0][0]
-
-    evals: list[dict] = []
-    clock = {"train_s": 0.0, "eval_s": 0.0, "streak": 0, "reason": None, "hit": None}
-
-    def run_eval(env_steps: int) -> None:
-        t0 = time.perf_counter()
-        row = evaluate(policy_fn, eval_env, eval_episodes)
-        dt = time.perf_counter() - t0
-        clock["eval_s"] += dt
-        row = dict(env_steps=int(env_steps), wall_s=round(clock["train_s"], 3), eval_s=round(dt, 3), **row)
-        evals.append(row)
-        clock["streak"] = clock["streak"] + 1 if row["success_rate"] >= success_threshold else 0
-        if clock["streak"] >= patience and clock["hit"] is None:
-            clock["hit"] = row
-        if verbose:
-            print(
-                f"  {env_steps:>9,d} steps {row['wall_s']:7.1f} s  success {row['success_rate']:.2f}  "
-                f"pickup {row['pickup_rate']:.2f}  collision {row['collision_rate']:.2f}  "
-                f"return {row['mean_return']:+.3f}  task {row['mean_task_return']:+.3f}",
-                flush=True,
-            )
-
-    class Driver(BaseCallback):
-        def _on_training_start(self) -> None:
-            self.next_eval = eval_every_steps
-            self.t0 = time.perf_counter()
-
-        def _on_step(self) -> bool:
-            now = time.perf_counter()
-            clock["train_s"] += now - self.t0
-            self.t0 = now
-            if self.num_timesteps >= self.next_eval:
-                run_eval(self.num_timesteps)
-                self.next_eval += eval_every_steps
-                self.t0 = time.perf_counter()
-                if clock["hit"] is not None:
-                    clock["reason"] = "threshold"
-                    return False
-            if clock["train_s"] >= budget_s:
-                clock["reason"] = "budget"
-                return False
-            return True
-
-        def _on_rollout_start(self) -> None:  # the update just done counts as training time
-            now = time.perf_counter()
-            clock["train_s"] += now - self.t0
-            self.t0 = now
-
-    t_start = time.perf_counter()
-    run_eval(0)
-    model.learn(total_timesteps=10**12, callback=Driver(), progress_bar=False)
-    total_wall = time.perf_counter() - t_start
-    env_steps = int(model.num_timesteps)
-    hit = clock["hit"]
+    run = sb3_runner.train_sb3(
+        functools.partial(PyBulletWindowEnv, **env_kwargs),
+        eval_env,
+        budget_s,
+        seed,
+        eval_every_steps,
+        eval_episodes,
+        success_threshold,
+        patience,
+        n_envs,
+        normalize_obs=normalize_obs,
+        threads=threads,
+        verbose=verbose,
+        **sb3_overrides,
+    )
     result = dict(
         benchmark="peer_pybullet_sb3",
-        date=time.strftime("%Y-%m-%d %H:%M:%S"),
+        date=run.pop("date"),
         config=dict(
             budget_s=budget_s,
             seed=seed,
@@ -597,33 +438,14 @@ def train(
                 position_gain=eval_env.position_gain,
                 velocity_gain=eval_env.velocity_gain,
             ),
-            sb3=dict(
-                hp,
-                n_steps=n_steps,
-                policy="MlpPolicy, pi/vf (64, 64) tanh, separate",
-                normalize_obs=normalize_obs,
-                torch_threads=threads,
-                device="cpu",
-            ),
+            sb3=run.pop("sb3"),
         ),
         versions=versions(),
         device=device_info(note),
-        loadavg_start=load0,
-        loadavg_end=os.getloadavg(),
         env_steps_per_s_random=env_rate,
-        train_steps_per_s=env_steps / clock["train_s"] if clock["train_s"] > 0 else None,
-        evals=evals,
-        stop_reason=clock["reason"],
-        time_to_threshold_s=None if hit is None else hit["wall_s"],
-        steps_to_threshold=None if hit is None else hit["env_steps"],
-        censored_at_budget_s=None if hit is not None else budget_s,
-        env_steps=env_steps,
-        wall_s=clock["train_s"],
-        eval_wall_s=clock["eval_s"],
-        total_wall_s=total_wall,
+        **{k: v for k, v in run.items() if k != "device"},
     )
     eval_env.close()
-    venv.close()
     return result
 
 

@@ -17,6 +17,7 @@ Seeding follows gymnasium: ``reset(seed=s)`` makes the start state of a `WindowE
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium
@@ -58,6 +59,13 @@ def _batched_info(task) -> dict[str, np.ndarray]:
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _programs(env: core.Env):
+    """The jitted reset and step of ``env``: compiled once, shared by every `WindowEnv` over it (an
+    SB3 run makes several: its vectorised copies and the eval env)."""
+    return jax.jit(functools.partial(core.reset, env)), jax.jit(functools.partial(core.step, env))
+
+
 class WindowEnv(gymnasium.Env):
     """One window env as a ``gymnasium.Env`` (see the module doc).
 
@@ -71,8 +79,7 @@ class WindowEnv(gymnasium.Env):
     def __init__(self, config: EnvConfig | None = None, *, env: core.Env | None = None):
         self.env = core.make_env(config) if env is None else env
         self.observation_space, self.action_space = _spaces(self.env)
-        self._reset = jax.jit(lambda key: core.reset(self.env, key))
-        self._step = jax.jit(lambda state, action: core.step(self.env, state, action))
+        self._reset, self._step = _programs(self.env)
         self._state = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
