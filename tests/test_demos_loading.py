@@ -330,7 +330,7 @@ def test_unusable_demos_are_refused_with_the_validators_reasons_unless_allowed(
 # -- folders, manifests and the scene ---------------------------------------------------------------
 
 
-def test_a_folder_without_a_manifest_loads_and_a_manifest_is_checked(short_demo, tiny_run, tmp_path):
+def test_a_folder_without_a_manifest_loads_and_a_manifest_is_checked(short_demo, stored, tiny_run, tmp_path):
     p, env = tiny_run
     folder = tmp_path / "mine"
     a = save_demos(str(folder / "a.npz"), short_demo[0])
@@ -360,8 +360,16 @@ def test_a_folder_without_a_manifest_loads_and_a_manifest_is_checked(short_demo,
             winjax.load_demos(str(folder), env, p.ppo, p.hp)
         assert e.value.source == str(manifest) and e.value.field == field
     os.remove(manifest)
-    (folder / "a.npz").unlink()
-    (folder / "b.npz").unlink()
+    # One folder is one set on one env: its files must agree on the task settings.
+    arrays, meta = stored
+    meta = json.loads(json.dumps(meta))
+    meta["env"]["step_penalty"] = -0.01
+    other = _write(folder / "c.npz", arrays, meta)
+    with pytest.raises(DemoError) as e:
+        winjax.load_demos(str(folder), env, p.ppo, p.hp)
+    assert e.value.source == other and e.value.field == "metadata.env.step_penalty" and a in e.value.expected
+    for f in ("a.npz", "b.npz", "c.npz"):
+        (folder / f).unlink()
     with pytest.raises(DemoError, match="a folder holding .npz demonstration files"):
         winjax.load_demos(str(folder), env, p.ppo, p.hp)
 

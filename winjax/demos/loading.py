@@ -139,15 +139,13 @@ def _replay_env(config):
 
 
 def _same_task(first: Demos, first_path: str, other: Demos, other_path: str) -> None:
-    a, b = first.metadata["env"], other.metadata["env"]
-    for name in TASK_FIELDS:
-        if a.get(name) != b.get(name):
-            raise DemoError(
-                other_path,
-                f"metadata.env.{name}",
-                f"{a.get(name)!r} (as in {first_path})",
-                f"{b.get(name)!r}",
-            )
+    """Files of one folder become one set, replayed on one env: their task settings must agree."""
+    a, b = first.metadata, other.metadata
+    pairs = [(f"metadata.env.{k}", a["env"].get(k), b["env"].get(k)) for k in TASK_FIELDS]
+    pairs.append(("metadata.replayable", a.get("replayable", True), b.get("replayable", True)))
+    for field, want, found in pairs:
+        if want != found:
+            raise DemoError(other_path, field, f"{want!r} (as in {first_path})", f"{found!r}")
 
 
 def _not_replayable(path: str) -> DemoError:

@@ -190,12 +190,4 @@ def format_report(reports: list[EpisodeReport], title: str = "") -> str:
     return "\n".join(lines)
 
 
-def validate_file(env, path: str, **kwargs) -> list[EpisodeReport]:
-    """Loads ``path`` (checking its scene) and validates it."""
-    from winjax.demos.io import load_demos
-
-    demos = load_demos(path, scene=env.scene)
-    return validate(env, demos, source=path, **kwargs)
-
-
-__all__ = ["DemoError", "EpisodeReport", "format_report", "quality", "validate", "validate_file"]
+__all__ = ["DemoError", "EpisodeReport", "format_report", "quality", "validate"]
