@@ -28,7 +28,7 @@ from winjax import cli
 from winjax.demos import convert
 from winjax.demos.bundled import MANIFEST, sha256
 from winjax.demos.io import MAX_BYTES, METADATA_KEY, _write_npz, save_demos
-from winjax.demos.loading import DEMOSET_FIELDS, TASK_FIELDS, _replay_env, check_demos, replay_config
+from winjax.demos.loading import DEMOSET_FIELDS, TASK_FIELDS, check_demos, replay_config, replay_env
 from winjax.demos.schema import FIELD_BY_NAME, REQUIRED_METADATA, STORED, DemoError, Demos
 from winjax.demos.validate import validate
 from winjax.ppo.presets import apply_overrides, preset
@@ -314,8 +314,8 @@ def test_unusable_demos_are_refused_with_the_validators_reasons_unless_allowed(
     path = _write(tmp_path / f"{how}.npz", _unusable(arrays, how), meta)
     p, env = tiny_run
     demos = winjax.demos.read_demos(path)
-    replay_env = _replay_env(replay_config(demos, env.config.scene, path))  # the one the loader uses
-    problems = validate(replay_env, demos)[0].problems
+    on = replay_env(replay_config(demos, env.config.scene, path))  # the one the loader uses
+    problems = validate(on, demos)[0].problems
     assert problems, f"{how}: the validator found nothing wrong"
     rc, err, _ = _error_line(capsys, _train(path, tmp_path / "run"))
     assert rc == 2 and len(err) == 1 and err[0].startswith(f"winjax: error: {path}: field 'episode 0': ")

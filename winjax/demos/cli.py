@@ -56,9 +56,9 @@ def cmd_record(args) -> int:
 def _check_env():
     """The env files are checked against (the bundled demos' settings: the default scene)."""
     from winjax.demos.bundled import bundled_env_config
-    from winjax.demos.loading import _replay_env
+    from winjax.demos.loading import replay_env
 
-    return _replay_env(bundled_env_config())
+    return replay_env(bundled_env_config())
 
 
 def cmd_check(args) -> int:

@@ -122,7 +122,8 @@ def read_npz(path: str, allowed, max_bytes: int = MAX_BYTES) -> dict[str, np.nda
 
 
 def parse_metadata(raw: bytes, source: str, field: str = "metadata") -> dict:
-    """The JSON metadata ``raw`` (bytes or str) as a dict; `DemoError` if it is not UTF-8 JSON."""
+    """The JSON metadata ``raw`` (bytes or str), parsed; `DemoError` if it is not UTF-8 JSON (that it is
+    an object with the required keys, `winjax.demos.schema.check_metadata` checks)."""
     try:
         return json.loads(raw.decode() if isinstance(raw, bytes) else raw)
     except (ValueError, UnicodeDecodeError, TypeError, AttributeError) as e:

@@ -130,9 +130,9 @@ def check_claims(demos: Demos, env, source: str) -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def _replay_env(config):
-    # Cached: the replay's compiled scan is cached per env (winjax.demos.replay), so a second check of
-    # the same settings costs only the replay itself.
+def replay_env(config):
+    """The env of ``config`` (a `replay_config`), made once: the replay's compiled scan is cached per
+    env (`winjax.demos.replay`), so a second check on the same settings costs only the replay."""
     from winjax.env import make_env
 
     return make_env(config)
@@ -184,8 +184,8 @@ def check_demos(path: str, env, *, validate: bool = True, state_tol: float = 1e-
         demos = Demos.create(concat_episodes(episodes), sets[0].metadata, source=str(path))
     reports = None
     if validate:
-        replay_env = _replay_env(replay_config(demos, env.config.scene, files[0]))
-        reports = tuple(run_validator(replay_env, demos, state_tol=state_tol, source=files[0]))
+        on = replay_env(replay_config(demos, env.config.scene, files[0]))
+        reports = tuple(run_validator(on, demos, state_tol=state_tol, source=files[0]))
     return CheckedDemos(demos=demos, sources=tuple(sources), reports=reports)
 
 
@@ -319,5 +319,6 @@ __all__ = [
     "load_demos",
     "read_demo_set",
     "replay_config",
+    "replay_env",
     "require_usable",
 ]
