@@ -99,7 +99,7 @@ class ConvergencePreset:
             group's batch, so it gets a wider one.
         brax: run brax's PPO on the same env with the lone agent's learner (``solo_ppo`` or ``ppo``), for
             ``brax_budget_updates`` updates.
-        pybullet_budget_s: train the PyBullet + SB3 peer for this long (None: not run).
+        pybullet_budget_s: train each SB3 peer (PyBullet + SB3, SB3 on winjax's physics) this long (None: not run).
         paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
         strategies: demo strategies compared, all in one compiled program (`union_strategy`); M1's
             setting is labelled with the first.
@@ -420,25 +420,19 @@ def agent_hparams(p: ConvergencePreset, settings: Sequence[Setting]) -> list[HPa
     return out
 
 
-def load_demos(p: ConvergencePreset, env):
-    """The preset's bundled demonstrations as the learner's `DemoSet` (None for M1 only)."""
+def bundled_demo_set(p: ConvergencePreset, env):
+    """The bundled demonstrations as the learner's `DemoSet` (`winjax.load_demos`), None for M1 only.
+
+    Every bundled demo goes on device; a setting's demo index is the bundled episode's number.
+    """
     if not p.demos:
         return None
-    from winjax.demos.bundled import load_bundled
-    from winjax.demos.preprocess import to_demo_set
+    from winjax.demos.bundled import BUNDLED_DIR
+    from winjax.demos.loading import load_demos
 
-    recorded = load_bundled(env)
-    if max(p.demos) >= recorded.num_episodes:
-        raise ValueError(f"preset {p.name} uses demo {max(p.demos)} but {recorded.num_episodes} are bundled")
-    # Every bundled demo goes on device; a setting's demo index is the bundled episode's number.
-    demo_set, _ = to_demo_set(
-        recorded,
-        np.asarray(env.consts.max_delta),
-        n_rows=p.ppo.demo_slot,
-        gamma=float(p.hp.gamma),
-        step_penalty=env.config.step_penalty,
-        env=env,
-    )
+    demo_set = load_demos(BUNDLED_DIR, env, p.ppo, p.hp)
+    if max(p.demos) >= demo_set.num_demos:
+        raise ValueError(f"preset {p.name} uses demo {max(p.demos)} but {demo_set.num_demos} are bundled")
     return demo_set
 
 
@@ -587,7 +581,7 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
 
     env = make_env(warp_sized(p))
     settings = p.settings()
-    demos = load_demos(p, env)
+    demos = bundled_demo_set(p, env)
     agents = [(s, k) for s in settings for k in range(p.seeds)]
     hps = agent_hparams(p, [s for s, _ in agents])
     run = {"env": env, "settings": settings, "agents": agents, "groups": [], "warmup_s": warm_up(env)}
@@ -854,6 +848,11 @@ def run_brax(p: ConvergencePreset, env, log=print) -> dict:
     return out
 
 
+# The peers in the report: brax's PPO (on winjax's env), PyBullet + SB3 (the paper's stack), and SB3 on
+# winjax's physics.
+PEERS = ("brax", "pybullet", "sb3_winjax")
+
+
 def run_pybullet(p: ConvergencePreset, log=print) -> dict:
     """The paper's own stack (PyBullet + Stable-Baselines3 PPO) on this CPU, if installed (extra ``peers``)."""
     try:
@@ -870,14 +869,42 @@ def run_pybullet(p: ConvergencePreset, log=print) -> dict:
         patience=c.patience,
         max_steps=p.env.max_steps,
     )
-    # The same definition as winjax's: the first eval from which the criterion holds `patience` evals.
+    log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
+    return _sb3_times(res, c)
+
+
+def run_sb3_winjax(p: ConvergencePreset, log=print) -> dict:
+    """SB3's PPO on winjax's own physics, with the PyBullet peer's task, settings and budget, if
+    installed (extra ``peers``): beside PyBullet + SB3 it separates the simulator from the learner."""
+    try:
+        import stable_baselines3  # noqa: F401
+
+        from winjax.bench import sb3_peer
+    except ImportError as e:
+        return {"skipped": f"SB3 peer unavailable ({e}); pip install -e '.[peers]'"}
+    c = p.criteria
+    res = sb3_peer.train(
+        sb3_peer.peer_env_config(p.env.max_steps, p.env.scene),
+        budget_s=p.pybullet_budget_s,
+        seed=0,
+        eval_every_steps=c.eval_every * p.ppo.env_steps_per_update,
+        eval_episodes=c.eval_episodes,
+        success_threshold=c.success_rate,
+        patience=c.patience,
+    )
+    log(f"sb3+winjax physics: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
+    return _sb3_times(res, c)
+
+
+def _sb3_times(res: dict, c) -> dict:
+    """An SB3 peer's record with the time to success as winjax's is defined (the first eval from
+    which the criterion holds ``patience`` evals) and its training rate."""
     evals = res.get("evals") or []
     i = stats.first_sustained([e.get("success_rate") for e in evals], c.success_rate, c.patience)
     res["time_to_success"] = (
         None if i is None else {"env_steps": evals[i]["env_steps"], "wall_s": evals[i]["wall_s"]}
     )
     res["env_steps_per_s"] = res.get("train_steps_per_s")
-    log(f"pybullet+sb3: {res.get('train_steps_per_s', math.nan):,.0f} env steps/s training")
     return res
 
 
@@ -945,7 +972,7 @@ def report(p: ConvergencePreset, results: dict) -> str:
     )
     if "solo" in results:
         lines.append(_solo_line(results["solo"]))
-    for peer in ("brax", "pybullet"):
+    for peer in PEERS:
         if peer in results:
             r = results[peer]
             if "skipped" in r:
@@ -964,7 +991,7 @@ def peer_ratio(results: dict, peer: str) -> dict | None:
     """How much sooner winjax reached success than ``peer`` in wall-clock, from a results dict.
 
     winjax's time is its lone agent's (``solo``) where there is one, else the base seed's M1 agent's,
-    compile included; brax's includes its compile; PyBullet + SB3's is its training time. A peer that
+    compile included; brax's includes its compile; the SB3 peers' is their training time. A peer that
     never reached it gives a lower bound (its censored time). None where winjax never reached it.
     """
     solo = results.get("solo") or {}
@@ -1125,8 +1152,9 @@ def run(
             results["brax"] = {"skipped": f"{type(e).__name__}: {e}"}
     if peers and p.pybullet_budget_s:
         results["pybullet"] = run_pybullet(p, log)
+        results["sb3_winjax"] = run_sb3_winjax(p, log)
     results["wall_s_total"] = time.perf_counter() - t0
-    ratios = {k: peer_ratio(results, k) for k in ("brax", "pybullet") if k in results}
+    ratios = {k: peer_ratio(results, k) for k in PEERS if k in results}
     if any(ratios.values()):
         results["peer_ratios"] = {k: v for k, v in ratios.items() if v}
     results = _finite(results)
