@@ -320,6 +320,7 @@ class PPO:
         reset = None
         if self.demos is not None and "reset" in self.strategies:
             reset = ResetState.zeros(self.config.num_envs)
+            env_state, reset = self._first_curriculum_starts(env_state, reset, hp, key_env)
         return Carry(
             learner=learner,
             env_state=env_state,
@@ -327,6 +328,24 @@ class PPO:
             key=key_run,
             demo_reset=reset,
         )
+
+    def _first_curriculum_starts(
+        self, env_state: EnvState, reset: ResetState, hp: HParams, key_env: jax.Array
+    ) -> tuple[EnvState, ResetState]:
+        """The first episodes start at the curriculum's frontier with its probability, as later
+        auto-resets do: otherwise every env would first run a whole episode of the task's own (3000
+        steps on the paper's task) before the curriculum saw any. With N = 0 the probability is 0
+        and the states are M1's; the keys are M1's too (a fold of the env key, not a new split)."""
+        key_state, key_hook = jax.random.split(jax.random.fold_in(key_env, 1))
+        start = D.demo_start_state(self.env, self.demos, hp, reset.back, key_state, self.config.num_envs)
+        p = D.reset_probability(hp, jnp.zeros((), jnp.int32), reset)
+        zero = jnp.zeros((), jnp.int32)
+        hook = D.reset_hook(start, p)
+        everyone = env_state.replace(done=jnp.ones_like(env_state.done))
+        (from_demo, _, _), started = hook(
+            (reset.from_demo, D.ResetStats(zero, zero, zero), key_hook), everyone
+        )
+        return started.replace(done=env_state.done), reset.replace(from_demo=from_demo)
 
     @property
     def strategies(self) -> tuple[str, ...]:
