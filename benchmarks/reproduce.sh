@@ -2,8 +2,8 @@
 # The commands behind every published result (benchmarks/results/index.json), by device.
 #
 #   bash benchmarks/reproduce.sh cpu     # a 2-core x86-64 CPU: pip install -e ".[peers]" first
-#   bash benchmarks/reproduce.sh h100    # one H100: pip install -e ".[cuda]" first
-#   bash benchmarks/reproduce.sh h200    # one H200: pip install -e ".[cuda]" first
+#   bash benchmarks/reproduce.sh h100    # one H100: pip install -e ".[cuda,brax]" first
+#   bash benchmarks/reproduce.sh h200    # one H200: pip install -e ".[cuda,brax]" first
 #
 # Each command writes under runs/ (ignored by git). Publishing one is a deliberate copy:
 #   winjax bench publish runs/env_c_cpu.json env_c_cpu --replace

@@ -1,16 +1,10 @@
-"""The replayed bare-MJX baseline of env_throughput.py does winjax's own physics work, exactly."""
-
-import os
-import sys
+"""The replayed bare-MJX baseline of the env-throughput benchmark does winjax's own physics work, exactly."""
 
 import jax
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
-
-import env_throughput  # noqa: E402
-
-from winjax.env import EnvConfig, make_env  # noqa: E402
+from winjax.bench import env_throughput
+from winjax.env import EnvConfig, make_env
 
 
 def test_replay_reproduces_winjax_states():

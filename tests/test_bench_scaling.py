@@ -1,7 +1,7 @@
-"""``benchmarks/scaling.py``: a tiny CPU run over 2 forced host devices writes its JSON rows; the
-efficiency, time-to-threshold and table arithmetic on made-up rows."""
+"""The scaling benchmark (`winjax.bench.scaling`): a tiny CPU run of ``benchmarks/scaling.py`` over 2
+forced host devices writes its JSON rows; the efficiency, time-to-threshold and table arithmetic on
+made-up rows."""
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -11,13 +11,6 @@ import pytest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCRIPT = os.path.join(HERE, "..", "benchmarks", "scaling.py")
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("scaling_bench", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.mark.timeout(120)
@@ -50,7 +43,7 @@ def test_tiny_run_on_two_host_devices_writes_rows(tmp_path):
 
 
 def test_efficiency_and_time_to_threshold():
-    m = _module()
+    from winjax.bench import scaling as m
     from winjax.ppo.driver import StopCriteria
 
     timing = [{"update": u, "chunk_s": 1.0, "eval_s": 0.5} for u in (10, 20, 30, 40)]

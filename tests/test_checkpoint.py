@@ -1,5 +1,6 @@
-"""Orbax checkpoints: a save that dies midway leaves the previous one the latest, and a checkpoint
-loads for evaluation in one call."""
+"""Orbax checkpoints: a save that dies midway leaves the previous one the latest, a checkpoint loads
+for evaluation in one call, its arrays keep their tree paths, and one of the first format still loads
+and resumes."""
 
 import os
 import shutil
@@ -54,6 +55,9 @@ def test_a_save_killed_midway_leaves_the_previous_checkpoint():
 
 
 def test_configs_round_trip_through_json():
+    import dataclasses
+    import json
+
     from winjax.env import EnvConfig
     from winjax.ppo import HParams, PPOConfig
 
@@ -63,28 +67,69 @@ def test_configs_round_trip_through_json():
     back = ckpt.hparams_from_json(ckpt.hparams_to_json(hp))
     for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(hp), strict=True):
         assert a.dtype == b.dtype and np.asarray(a) == np.asarray(b)
+    with pytest.raises(ValueError, match=r"PPOConfig has no field\(s\) \['warp'\]"):
+        ckpt.ppo_config_from_json(dict(ckpt.ppo_config_to_json(cfg), warp=1))
 
-    class FakeEnv:  # env_to_json only reads .config of a window env; rebuilding needs the real one
-        pass
+    env_config = EnvConfig(max_steps=7)
+    config = json.loads(json.dumps(dataclasses.asdict(env_config)))
+    # The env by its registry name and config; format 1 wrote {"kind": "window", ...}.
+    for record in ({"name": "window", "config": config}, {"kind": "window", "config": config}):
+        assert ckpt.env_from_json(record).config == env_config
+    again = json.loads(json.dumps(ckpt.env_to_json(ckpt.env_from_json(record))))
+    assert again == {"name": "window", "config": config}
+    assert ckpt.env_to_json(runs.ENV) == {"name": None, "type": "winjax.ppo.probes.ObsActionProbe"}
+    with pytest.raises(ValueError, match=r"env \(winjax.ppo.probes.ObsActionProbe\) cannot be rebuilt"):
+        ckpt.env_from_json({"kind": "custom", "type": "winjax.ppo.probes.ObsActionProbe"})
 
-    record = {"kind": "window", "config": __import__("dataclasses").asdict(EnvConfig(max_steps=7))}
-    import json
 
-    record = json.loads(json.dumps(record))
-    env = ckpt.env_from_json(record)
-    assert env.config == EnvConfig(max_steps=7)
-    assert ckpt.env_to_json(FakeEnv())["kind"] == "custom"
+def test_leaves_are_stored_under_their_tree_paths():
+    r = runs.straight()
+    names = set(ckpt._flat(r.carry.learner))
+    assert ".params.policy['params']['MLP_0']['Dense_0']['kernel']" in names and ".obs_stats.mean" in names
+    assert "['env_state'].physics.context" in ckpt._flat({"env_state": r.carry.env_state})
+    with ckpt.CheckpointStore(os.path.join(r.out_dir, ckpt.CHECKPOINT_SUBDIR), read_only=True) as store:
+        meta = store.restore_meta()
+    assert meta["format"] == ckpt.FORMAT_VERSION == 2 and meta["leaves"]["learner"] == len(names)
+
+
+def test_a_checkpoint_of_format_1_still_loads_and_resumes(monkeypatch):
+    out = _copy_run("format1")
+    directory = os.path.join(out, ckpt.CHECKPOINT_SUBDIR)
+    r = runs.straight()
+    for step in os.listdir(directory):
+        shutil.rmtree(os.path.join(directory, step))
+    # The writer of format 1: arrays under their positions, the env as {"kind": ...}.
+    monkeypatch.setattr(ckpt, "FORMAT_VERSION", 1)
+    with ckpt.CheckpointStore(os.path.join(r.out_dir, ckpt.CHECKPOINT_SUBDIR), read_only=True) as new:
+        meta = new.restore_meta()
+    meta["env"] = {"kind": "custom", "type": meta["env"]["type"]}
+    with ckpt.CheckpointStore(directory) as store:
+        store.save(12, r.carry, r.eval_keys, meta)
+    monkeypatch.undo()
+    with ckpt.CheckpointStore(directory, read_only=True) as store:
+        assert store.restore_meta()["format"] == 1
+    obs = jnp.array([[-1.0], [1.0]])
+    np.testing.assert_array_equal(ckpt.load_policy(out, 1)(obs), r.policy(1)(obs))
+    resumed = runs.run("format1", resume=True, budget=runs.Budget(updates=12))
+    assert resumed.updates == 12 and resumed.history == r.history
+    meta["format"] = 7
+    with ckpt.CheckpointStore(directory) as store:
+        store._manager.save(13, args=ckpt.ocp.args.Composite(meta=ckpt.ocp.args.JsonSave(meta)), force=True)
+    with pytest.raises(ValueError, match="checkpoint format 7 is not one this winjax reads"):
+        ckpt.load_checkpoint(out)
 
 
 def test_zero_size_leaves_round_trip_through_a_store(tmp_path):
     # MJX Warp's data has empty fields, which orbax refuses to write: they are left out and rebuilt.
     tree = {"a": jnp.arange(3.0), "empty": jnp.zeros((0, 4), jnp.int32), "key": jax.random.key(3)}
     flat = ckpt._flat(tree)
-    assert sorted(flat) == ["00000", "00002"]
+    assert sorted(flat) == ["['a']", "['key']"]
     abstract = jax.eval_shape(lambda: tree)
     back = ckpt._unflat(abstract, flat)
     assert back["empty"].shape == (0, 4) and back["empty"].dtype == jnp.int32
     np.testing.assert_array_equal(back["a"], tree["a"])
     np.testing.assert_array_equal(jax.random.key_data(back["key"]), jax.random.key_data(tree["key"]))
-    with pytest.raises(ValueError, match="checkpoint has 2 arrays where this run's state has 3"):
+    with pytest.raises(
+        ValueError, match=r"has 2 arrays where this run's state has 3 \(missing \[\"\['empty'\]\"\]"
+    ):
         ckpt._unflat(jax.eval_shape(lambda: dict(tree, empty=jnp.zeros((1, 4)))), flat)

@@ -1,11 +1,8 @@
-"""The PyBullet peer (winjax/bench/pybullet_peer.py): its task matches winjax's. Needs the ``peers`` extra."""
+"""The PyBullet peer (winjax/peers/pybullet.py): its task matches winjax's. Needs the ``peers`` extra."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
@@ -13,18 +10,8 @@ import pytest
 pytest.importorskip("pybullet")
 pytest.importorskip("gymnasium")
 
-_PATH = os.path.join(os.path.dirname(__file__), "..", "winjax", "bench", "pybullet_peer.py")
+from winjax.peers import pybullet as peer  # noqa: E402
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("peer_pybullet", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["peer_pybullet"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-peer = _load()
 NO_NOISE = dict(window_xy_range=0, window_yaw_range=0, target_xyz_range=0, target_yaw_range=0, joint_noise=0)
 
 

@@ -25,18 +25,9 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _benchmark(name: str):
-    """A script of the repository's ``benchmarks/`` folder, imported as a module."""
-    import importlib
-
-    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
-    return importlib.import_module(name)
-
-
 def cmd_bench_env(args) -> int:
-    env_throughput = _benchmark("env_throughput")
+    from winjax.bench import env_throughput
+
     argv = [
         "--backend",
         args.backend,
@@ -52,7 +43,9 @@ def cmd_bench_env(args) -> int:
 
 
 def cmd_bench_train(args) -> int:
-    _benchmark("train_throughput").run(args)
+    from winjax.bench import train_throughput
+
+    train_throughput.run(args)
     return 0
 
 

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from winjax import peers
 from winjax.bench import provenance, stats
 from winjax.env.config import EnvConfig
 from winjax.ppo.config import HParams, PPOConfig
@@ -778,90 +779,25 @@ def analyse(p: ConvergencePreset, times: list[dict], unit: str = "env_steps") ->
 # Peers.
 
 
-class _StopBrax(Exception):
-    pass
-
-
 def run_brax(p: ConvergencePreset, env, log=print) -> dict:
-    """brax's PPO on `BraxWindowEnv(env)`: same envs, unroll, minibatches, epochs and learning rate.
+    """brax's PPO on the same env (`winjax.peers.brax.train_to_threshold`), stopped at the same criteria.
 
     brax trains one agent, so it gets the lone winjax agent's learner (``solo_ppo``, which on a GPU
     steps 8x a group agent's envs) where the preset has one, and is compared with that agent.
-
-    brax evaluates on its own random start states (``num_eval_envs`` of them) with the deterministic
-    policy; its success rate is ``eval/episode_installed`` (the installation flag summed over each eval
-    episode, which ends at installation). It is stopped at the same criterion as winjax.
     """
-
-    from brax.training.agents.ppo import train as brax_ppo
-
-    from winjax.env.brax_adapter import BraxWindowEnv, brax_ppo_settings, install_brax_jax_shim
-
-    install_brax_jax_shim()
-    c, cfg, hp = p.criteria, p.solo_ppo or p.ppo, p.hp
+    brax = peers.load("brax")
     updates = p.brax_budget_updates or p.budget_updates
-    per_update = cfg.env_steps_per_update
-    evals, streak = [], [0]
-    t0 = time.perf_counter()
-
-    def progress(step, metrics):
-        if "eval/episode_installed" not in metrics:
-            return
-        row = {
-            "env_steps": int(step),
-            "wall_s_with_compile": time.perf_counter() - t0,
-            "success_rate": float(metrics["eval/episode_installed"]),
-            "episode_return": float(metrics["eval/episode_reward"]),
-        }
-        evals.append(row)
-        streak[0] = streak[0] + 1 if row["success_rate"] >= c.success_rate else 0
-        if streak[0] >= c.patience:
-            raise _StopBrax
-
-    stopped = False
-    try:
-        brax_ppo.train(
-            environment=BraxWindowEnv(env),
-            num_timesteps=updates * per_update,
-            num_evals=max(2, updates // c.eval_every + 1),
-            num_eval_envs=c.eval_episodes,
-            episode_length=env.config.max_steps,
-            **brax_ppo_settings(cfg, hp),
-            progress_fn=progress,
-            seed=0,
-        )
-    except _StopBrax:
-        stopped = True
-    total = time.perf_counter() - t0
-    i = stats.first_sustained([e["success_rate"] for e in evals], c.success_rate, c.patience)
-    out = {
-        "config": "brax.training.agents.ppo.train with brax_ppo_settings: the lone winjax agent's envs, "
-        "batch shape, learning rate, discount, GAE, clip, network, initial policy and deterministic evals",
-        "ppo": dataclasses.asdict(cfg),
-        "evals": evals,
-        "total_s": total,
-        "stopped_at_threshold": stopped,
-        "budget_env_steps": updates * per_update,
-        "time_to_success": None
-        if i is None
-        else {"env_steps": evals[i]["env_steps"], "wall_s_with_compile": evals[i]["wall_s_with_compile"]},
-    }
-    if len(evals) >= 2 and evals[-1]["env_steps"] > evals[0]["env_steps"]:
-        out["env_steps_per_s"] = (evals[-1]["env_steps"] - evals[0]["env_steps"]) / (
-            evals[-1]["wall_s_with_compile"] - evals[0]["wall_s_with_compile"]
-        )
-    log(f"brax: {len(evals)} evals in {total:.1f}s, time to success: {out['time_to_success']}")
-    return out
+    return brax.train_to_threshold(env, p.solo_ppo or p.ppo, p.hp, updates, p.criteria, log)
 
 
 def run_pybullet(p: ConvergencePreset, log=print) -> dict:
     """The paper's own stack (PyBullet + Stable-Baselines3 PPO) on this CPU, if installed (extra ``peers``)."""
     try:
-        from winjax.bench import pybullet_peer
+        pybullet = peers.load("pybullet")
     except ImportError as e:
-        return {"skipped": f"PyBullet peer unavailable ({e}); pip install -e '.[peers]'"}
+        return {"skipped": str(e)}
     c = p.criteria
-    res = pybullet_peer.train(
+    res = pybullet.train(
         budget_s=p.pybullet_budget_s,
         seed=0,
         eval_every_steps=c.eval_every * p.ppo.env_steps_per_update,

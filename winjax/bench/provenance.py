@@ -63,6 +63,20 @@ def device_name() -> str:
     return f"{d.device_kind} x{jax.device_count()}"
 
 
+def device_detail() -> dict:
+    """The first JAX device and the host in fields, a result's ``device_detail``."""
+    import jax
+
+    d = jax.devices()[0]
+    return {
+        "platform": d.platform,
+        "device_kind": getattr(d, "device_kind", "cpu"),
+        "device_count": jax.device_count(),
+        "cpu_count": os.cpu_count(),
+        "host": platform.node(),
+    }
+
+
 def commit() -> str | None:
     """The git commit of the winjax checkout (``+dirty`` when tracked files differ from it); None
     outside a git checkout."""
@@ -111,6 +125,11 @@ def stamp(benchmark: str, device: str | None = None) -> dict:
         "device": device_name() if device is None else device,
         "versions": versions(),
     }
+
+
+def stamped(benchmark: str, **payload) -> dict:
+    """A result of the one schema: provenance (`stamp`), the device in detail, then ``payload``."""
+    return {**stamp(benchmark), "device_detail": device_detail(), **payload}
 
 
 def check(result: dict, where: str = "result") -> None:

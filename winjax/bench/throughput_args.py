@@ -1,4 +1,5 @@
-"""The options of ``benchmarks/train_throughput.py``, shared with ``winjax bench train`` (no JAX here)."""
+"""The options of the training-throughput benchmark (`winjax.bench.train_throughput`), shared with
+``winjax bench train``."""
 
 from __future__ import annotations
 

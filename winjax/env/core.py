@@ -13,7 +13,15 @@ from flax import struct
 from winjax.env import geometry
 from winjax.env.config import WARP_NJMAX, EnvConfig
 from winjax.physics import make_physics
-from winjax.scene.builder import _LINKS, Scene, build_scene, target_quat, window_start_quat
+from winjax.scene.builder import (
+    BASE_CENTRE,
+    BASE_RADIUS,
+    LINKS,
+    Scene,
+    build_scene,
+    target_quat,
+    window_start_quat,
+)
 from winjax.scene.config import IIWA_JOINT_LIMITS
 from winjax.types import EnvState, TaskState
 
@@ -47,14 +55,6 @@ def _quat_to_mat(q) -> np.ndarray:
 
 def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
     sc = scene.config
-    seg_a, seg_b, radius = [], [], []
-    for _, _, _, _, _, _, (gtype, r, where) in _LINKS:
-        v = np.array([float(x) for x in where.split()])
-        a, b = (v[:3], v[3:]) if gtype == "capsule" else (v, v)
-        seg_a.append(a)
-        seg_b.append(b)
-        radius.append(r)
-    radius.append(0.135)
     m = scene.mj_model
     joints = [m.dof_jntid[d] for d in scene.ids.arm_dof]
     if not (np.allclose(m.jnt_axis[joints], [0, 0, 1]) and np.allclose(m.jnt_pos[joints], 0)):
@@ -71,10 +71,10 @@ def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
         window_half=np.array(sc.window_size) / 2,
         target_pos=np.array(sc.target_pos),
         target_quat=target_quat(sc),
-        seg_a=np.array(seg_a),
-        seg_b=np.array(seg_b),
-        radius=np.array(radius),
-        base_center=np.array([-0.02, 0.0, 0.06]),
+        seg_a=np.array([link.segment[0] for link in LINKS], dtype=np.float64),
+        seg_b=np.array([link.segment[1] for link in LINKS], dtype=np.float64),
+        radius=np.array([link.radius for link in LINKS] + [BASE_RADIUS]),
+        base_center=np.array(BASE_CENTRE),
         chain_pos=np.array(m.body_pos[chain]),
         chain_rot=np.array([_quat_to_mat(m.body_quat[b]) for b in chain]),
         ee_offset=np.array(m.site_pos[scene.ids.ee_site]),

@@ -2,7 +2,7 @@
 
 A learner that never installs shows only ``success_rate == 0``; this says which of the installation's
 tests it misses (position or angle, by how much) and in which arm posture, for each episode of a fixed
-set of start states. Used by ``benchmarks/tune_learner.py`` to explain the lanes that never reach the
+set of start states. Used by `winjax.bench.tune_learner` to explain the lanes that never reach the
 threshold.
 """
 

@@ -13,9 +13,11 @@ In a multi-process run (``jax.distributed.initialize``) every process calls `sav
 with the same arguments: each writes and reads its own shards of the global arrays and process 0 the
 metadata (orbax's multi-process handling), so the directory must be on a file system all of them see.
 
-Leaves are saved as a flat ``{"00000": array, ...}`` dict (typed PRNG keys as their ``key_data``), and
-restored into the tree structure of a freshly built carry, so any pytree env state works and a
-structure mismatch is caught by leaf count and shapes. Saves are synchronous: the driver donates the
+Leaves are saved as a flat dict keyed by their tree paths (``jax.tree_util.keystr``, e.g.
+``".params['policy']['Dense_0']['kernel']"``; typed PRNG keys as their ``key_data``), and restored into
+the tree structure of a freshly built carry, so any pytree env state works and a structure mismatch
+names the arrays that differ. Checkpoints of format 1 keyed them by position (``"00000"``...) and
+recorded the env as ``{"kind": ...}``; they still load and resume. Saves are synchronous: the driver donates the
 carry to the next chunk, so nothing may still read it in the background. Orbax writes each step into a
 temporary directory and renames it when complete, so a save killed midway leaves the previous step the
 latest readable one (and the leftover temporary directory is ignored and cleaned up on the next start).
@@ -26,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import typing
 from collections.abc import Callable
 from typing import Any
 
@@ -34,11 +37,14 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from winjax.env import registry
 from winjax.ppo.config import HParams, PPOConfig
 from winjax.ppo.train import PPO, Carry, LearnerState, make_ppo
 from winjax.types import EnvState
 
-FORMAT_VERSION = 1
+# 2: leaves keyed by tree path, the env by registry name; 1: leaves by position, the env by "kind".
+FORMAT_VERSION = 2
+READABLE_FORMATS = (1, 2)
 CHECKPOINT_SUBDIR = "checkpoints"
 _ITEMS = ("learner", "rest", "meta")
 
@@ -51,12 +57,29 @@ def _tuplify(x):
     return tuple(_tuplify(v) for v in x) if isinstance(x, list) else x
 
 
+def config_from_json(cls, d: dict):
+    """The frozen dataclass ``cls`` from its ``dataclasses.asdict`` JSON: nested dataclasses rebuilt,
+    lists as tuples, fields added since the JSON was written at their defaults."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(
+            f"{cls.__name__} has no field(s) {unknown}: the record was written by another version"
+        )
+    fields = {}
+    for name, value in d.items():
+        tp = hints[name]
+        fields[name] = config_from_json(tp, value) if dataclasses.is_dataclass(tp) else _tuplify(value)
+    return cls(**fields)
+
+
 def ppo_config_to_json(config: PPOConfig) -> dict:
     return dataclasses.asdict(config)
 
 
 def ppo_config_from_json(d: dict) -> PPOConfig:
-    return PPOConfig(**{k: _tuplify(v) for k, v in d.items()})
+    return config_from_json(PPOConfig, d)
 
 
 def hparams_to_json(hp: HParams) -> dict:
@@ -77,28 +100,33 @@ def hparams_from_json(d: dict) -> HParams:
 
 
 def env_to_json(env) -> dict:
-    """How to rebuild ``env``: the window env's `EnvConfig`, or just its type for other envs."""
-    try:
-        from winjax.env import core
-    except ImportError:  # pragma: no cover
-        core = None
-    if core is not None and isinstance(env, core.Env):
-        return {"kind": "window", "config": dataclasses.asdict(env.config)}
-    return {"kind": "custom", "type": f"{type(env).__module__}.{type(env).__qualname__}"}
+    """How to rebuild ``env``: its registry name and config (`winjax.env.registry`), or, for an env
+    the registry does not know, ``name`` None and its type."""
+    name = registry.env_name(env)
+    if name is not None:
+        return {"name": name, "config": dataclasses.asdict(env.config)}
+    return {"name": None, "type": f"{type(env).__module__}.{type(env).__qualname__}"}
 
 
 def env_from_json(d: dict):
-    """Rebuilds a window env from `env_to_json`'s record (other envs must be passed in by the caller)."""
-    if d.get("kind") != "window":
+    """Rebuilds the env of `env_to_json`'s record (an unregistered env must be passed in by the caller)."""
+    d = _upgrade_env_record(d)
+    if d.get("name") not in registry.ENVS:
         raise ValueError(
-            f"this checkpoint's env ({d.get('type', '?')}) cannot be rebuilt from the checkpoint: pass env="
+            f"this checkpoint's env ({d.get('type') or d.get('name')}) cannot be rebuilt from the "
+            "checkpoint: pass env="
         )
-    from winjax.env import EnvConfig, make_env
-    from winjax.scene.config import SceneConfig
+    spec = registry.ENVS[d["name"]]
+    return spec.make(config_from_json(spec.config_type, d["config"]))
 
-    cfg = {k: _tuplify(v) for k, v in d["config"].items()}
-    scene = SceneConfig(**{k: _tuplify(v) for k, v in cfg.pop("scene").items()})
-    return make_env(EnvConfig(scene=scene, **cfg))
+
+def _upgrade_env_record(d: dict) -> dict:
+    """A format-1 env record (``{"kind": "window" | "custom", ...}``) in today's form."""
+    if "kind" not in d:
+        return d
+    d = dict(d)
+    kind = d.pop("kind")
+    return {"name": kind if kind != "custom" else None, **d}
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -109,50 +137,59 @@ def _is_key(x) -> bool:
     return jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
-def _flat(tree) -> dict[str, jax.Array]:
+def _stored(x) -> bool:
     # Zero-size leaves (MJX Warp's unused fields) are left out: orbax refuses them, and their shape
     # alone restores them (`_unflat`).
-    leaves = jax.tree.leaves(tree)
-    return {
-        f"{i:05d}": (jax.random.key_data(x) if _is_key(x) else x) for i, x in enumerate(leaves) if _stored(x)
-    }
-
-
-def _stored(x) -> bool:
     return _is_key(x) or math.prod(x.shape) > 0
 
 
-def _abstract_flat(abstract_tree, shardings=None) -> dict[str, jax.ShapeDtypeStruct]:
-    leaves = jax.tree.leaves(abstract_tree)
-    shards = [None] * len(leaves) if shardings is None else jax.tree.leaves(shardings)
+def _named_leaves(tree, fmt: int = FORMAT_VERSION) -> list[tuple[str, Any]]:
+    """``(name, leaf)`` of every leaf: its tree path (format 2) or its position (format 1)."""
+    pairs = jax.tree_util.tree_flatten_with_path(tree)[0]
+    if fmt == 1:
+        return [(f"{i:05d}", x) for i, (_, x) in enumerate(pairs)]
+    return [(jax.tree_util.keystr(path), x) for path, x in pairs]
+
+
+def _flat(tree, fmt: int = FORMAT_VERSION) -> dict[str, jax.Array]:
+    return {
+        name: (jax.random.key_data(x) if _is_key(x) else x)
+        for name, x in _named_leaves(tree, fmt)
+        if _stored(x)
+    }
+
+
+def _abstract_flat(
+    abstract_tree, shardings=None, fmt: int = FORMAT_VERSION
+) -> dict[str, jax.ShapeDtypeStruct]:
+    named = _named_leaves(abstract_tree, fmt)
+    shards = [None] * len(named) if shardings is None else jax.tree.leaves(shardings)
     out = {}
-    for i, (x, s) in enumerate(zip(leaves, shards, strict=True)):
+    for (name, x), s in zip(named, shards, strict=True):
         if not _stored(x):
             continue
-        if _is_key(x):
-            data = jax.eval_shape(jax.random.key_data, x)
-            out[f"{i:05d}"] = jax.ShapeDtypeStruct(data.shape, data.dtype, sharding=s)
-        else:
-            out[f"{i:05d}"] = jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s)
+        data = jax.eval_shape(jax.random.key_data, x) if _is_key(x) else x
+        out[name] = jax.ShapeDtypeStruct(data.shape, data.dtype, sharding=s)
     return out
 
 
-def _unflat(abstract_tree, flat: dict[str, Any]):
-    leaves, treedef = jax.tree.flatten(abstract_tree)
-    stored = [f"{i:05d}" for i, x in enumerate(leaves) if _stored(x)]
-    if sorted(flat) != stored:
+def _unflat(abstract_tree, flat: dict[str, Any], fmt: int = FORMAT_VERSION):
+    named = _named_leaves(abstract_tree, fmt)
+    stored = {name for name, x in named if _stored(x)}
+    if set(flat) != stored:
+        missing, unexpected = sorted(stored - set(flat)), sorted(set(flat) - stored)
         raise ValueError(
-            f"checkpoint has {len(flat)} arrays where this run's state has {len(stored)}: "
-            "it was written by a different env or config"
+            f"checkpoint has {len(flat)} arrays where this run's state has {len(stored)} (missing "
+            f"{missing[:3]}, unexpected {unexpected[:3]}): it was written by a different env or config"
         )
     out = []
-    for i, x in enumerate(leaves):
+    for name, x in named:
         if not _stored(x):
             out.append(jnp.zeros(x.shape, x.dtype))
             continue
-        v = flat[f"{i:05d}"]
+        v = flat[name]
         out.append(jax.random.wrap_key_data(v) if _is_key(x) else v)
-    return jax.tree.unflatten(treedef, out)
+    return jax.tree.unflatten(jax.tree.structure(abstract_tree), out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,8 +226,8 @@ class CheckpointStore:
         rest = {"env_state": carry.env_state, "tracker": carry.tracker, "key": carry.key, "eval": eval_keys}
         if carry.demo_reset is not None:
             rest["demo_reset"] = carry.demo_reset
-        learner, rest = _flat(carry.learner), _flat(rest)
-        meta = dict(meta, leaves={"learner": len(learner), "rest": len(rest)})
+        learner, rest = _flat(carry.learner, FORMAT_VERSION), _flat(rest, FORMAT_VERSION)
+        meta = dict(meta, format=FORMAT_VERSION, leaves={"learner": len(learner), "rest": len(rest)})
         self._manager.save(
             step,
             args=ocp.args.Composite(
@@ -203,8 +240,17 @@ class CheckpointStore:
         self._manager.wait_until_finished()
 
     def restore_meta(self, step: int | None = None) -> dict:
+        """The step's metadata (a format-1 env record in today's form, so an old run resumes)."""
         step = self._step(step)
-        return self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+        meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+        if meta.get("format") not in READABLE_FORMATS:
+            raise ValueError(
+                f"{self.directory} step {step}: checkpoint format {meta.get('format')} is not one this "
+                f"winjax reads ({', '.join(map(str, READABLE_FORMATS))})"
+            )
+        if isinstance(meta.get("env"), dict):
+            meta["env"] = _upgrade_env_record(meta["env"])
+        return meta
 
     def restore(
         self,
@@ -235,13 +281,13 @@ class CheckpointStore:
             }
             if abstract_carry.demo_reset is not None:
                 rest_shardings["demo_reset"] = shardings.demo_reset
-        learner_target = _abstract_flat(
-            abstract_carry.learner, None if shardings is None else shardings.learner
+        got, meta = self._restore_items(
+            step,
+            learner=(abstract_carry.learner, None if shardings is None else shardings.learner),
+            rest=(rest_abstract, rest_shardings),
         )
-        rest_target = _abstract_flat(rest_abstract, rest_shardings)
-        got = self._restore_items(step, learner=learner_target, rest=rest_target)
-        learner = _unflat(abstract_carry.learner, got.learner)
-        rest = _unflat(rest_abstract, got.rest)
+        learner = _unflat(abstract_carry.learner, got.learner, meta["format"])
+        rest = _unflat(rest_abstract, got.rest, meta["format"])
         carry = Carry(
             learner=learner,
             env_state=rest["env_state"],
@@ -249,15 +295,20 @@ class CheckpointStore:
             key=rest["key"],
             demo_reset=rest.get("demo_reset"),
         )
-        return RunState(carry=carry, eval_keys=rest["eval"], meta=got.meta)
+        return RunState(carry=carry, eval_keys=rest["eval"], meta=meta)
 
     def restore_learner(self, abstract_learner: LearnerState, step: int | None = None):
         step = self._step(step)
-        got = self._restore_items(step, learner=_abstract_flat(abstract_learner))
-        return _unflat(abstract_learner, got.learner), got.meta
+        got, meta = self._restore_items(step, learner=(abstract_learner, None))
+        return _unflat(abstract_learner, got.learner, meta["format"]), meta
 
-    def _restore_items(self, step: int, **targets):
-        counts = self.restore_meta(step).get("leaves", {})
+    def _restore_items(self, step: int, **trees):
+        """Orbax's restore of the items ``trees`` names (``(abstract tree, shardings)`` each), and the
+        step's metadata (`restore_meta`)."""
+        meta = self.restore_meta(step)
+        fmt = meta["format"]
+        targets = {name: _abstract_flat(tree, sh, fmt) for name, (tree, sh) in trees.items()}
+        counts = meta.get("leaves", {})
         for name, target in targets.items():
             if counts.get(name) != len(target):
                 raise ValueError(
@@ -265,7 +316,7 @@ class CheckpointStore:
                     f"run's state has {len(target)}: the checkpoint was written by a different env or config"
                 )
         args = {name: ocp.args.StandardRestore(target) for name, target in targets.items()}
-        return self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore(), **args))
+        return self._manager.restore(step, args=ocp.args.Composite(**args)), meta
 
     def _step(self, step: int | None) -> int:
         step = self.latest_step() if step is None else step
@@ -364,7 +415,7 @@ class Checkpoint:
         return jax.tree.map(lambda x: x[seed], self.learner)
 
     def make_env(self):
-        """Rebuilds the run's environment from its recorded `EnvConfig` (window env only)."""
+        """Rebuilds the run's environment from its registry name and config (`winjax.env.registry`)."""
         return env_from_json(self.meta["env"])
 
     def ppo(self, env=None) -> PPO:
@@ -393,8 +444,6 @@ def load_checkpoint(path: str, step: int | None = None) -> Checkpoint:
     directory = resolve_checkpoint_dir(path)
     with CheckpointStore(directory, read_only=True) as store:
         meta = store.restore_meta(step)
-        if meta.get("format") != FORMAT_VERSION:
-            raise ValueError(f"{directory}: checkpoint format {meta.get('format')} != {FORMAT_VERSION}")
         config = ppo_config_from_json(meta["ppo"])
         hp = hparams_from_json(meta["hparams"])
         abstract = abstract_learner(config, hp, meta["sizes"]["obs"], meta["sizes"]["act"])
@@ -414,6 +463,7 @@ __all__ = [
     "CheckpointStore",
     "RunState",
     "abstract_learner",
+    "config_from_json",
     "env_from_json",
     "env_to_json",
     "hparams_from_json",

@@ -123,7 +123,9 @@ class LossStats:
     demo_abs_adv: jax.Array
 
 
-def _masked_mean(x: jax.Array, w: jax.Array) -> jax.Array:
+def masked_mean(x: jax.Array, w: jax.Array) -> jax.Array:
+    """``sum(w * x) / max(sum(w), 1)``: the mean over the rows a 0/1 mask ``w`` keeps; 0, not NaN, for an
+    empty mask."""
     return jnp.sum(w * x) / jnp.maximum(jnp.sum(w), 1.0)
 
 
@@ -158,14 +160,14 @@ def ppo_terms(
     ratio = jnp.exp(log_ratio)
     adv = batch.advantage
     surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1.0 - hp.clip_eps, 1.0 + hp.clip_eps) * adv)
-    policy_loss = -_masked_mean(surrogate, w)
+    policy_loss = -masked_mean(surrogate, w)
 
     sq_err = jnp.square(value - batch.returns)
     if clip_value:
         v_clipped = batch.value + jnp.clip(value - batch.value, -hp.value_clip_eps, hp.value_clip_eps)
         sq_err = jnp.maximum(sq_err, jnp.square(v_clipped - batch.returns))
-    value_loss = 0.5 * _masked_mean(sq_err, w)
-    mean_entropy = _masked_mean(entropy, w)
+    value_loss = 0.5 * masked_mean(sq_err, w)
+    mean_entropy = masked_mean(entropy, w)
     total = policy_loss + hp.vf_coef * value_loss - hp.ent_coef * mean_entropy
 
     # Statistics are not differentiated; stop_gradient keeps them out of the backward pass.
@@ -178,12 +180,12 @@ def ppo_terms(
         policy_loss=policy_loss,
         value_loss=value_loss,
         entropy=mean_entropy,
-        approx_kl=_masked_mean((ratio_sg - 1.0) - log_ratio_sg, agent_w),
-        clip_frac=_masked_mean(clipped, agent_w),
+        approx_kl=masked_mean((ratio_sg - 1.0) - log_ratio_sg, agent_w),
+        clip_frac=masked_mean(clipped, agent_w),
         demo_rows=jnp.sum(demo_w),
-        demo_ratio=_masked_mean(ratio_sg, demo_w),
-        demo_clip_frac=_masked_mean(clipped, demo_w),
-        demo_abs_adv=_masked_mean(jnp.abs(adv), demo_w),
+        demo_ratio=masked_mean(ratio_sg, demo_w),
+        demo_clip_frac=masked_mean(clipped, demo_w),
+        demo_abs_adv=masked_mean(jnp.abs(adv), demo_w),
     )
     return total, stats
 

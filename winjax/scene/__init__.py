@@ -1,6 +1,6 @@
-"""The construction site: SceneConfig and the MJCF builder."""
+"""The construction site: SceneConfig, the MJCF builder and the arm's typed link table."""
 
-from winjax.scene.builder import Scene, SceneIds, build_mjcf, build_scene
+from winjax.scene.builder import LINKS, Link, Scene, SceneIds, build_mjcf, build_scene
 from winjax.scene.config import SceneConfig
 
-__all__ = ["Scene", "SceneConfig", "SceneIds", "build_mjcf", "build_scene"]
+__all__ = ["LINKS", "Link", "Scene", "SceneConfig", "SceneIds", "build_mjcf", "build_scene"]

@@ -19,65 +19,79 @@ STATIC_BITS = (8, 0)
 ARM_BITS = (2, 1)
 WINDOW_BITS = (4, 1 | 2 | 8)
 
-# (body, pos in parent, quat in parent, mass, inertial pos, diaginertia, collision geom) from iiwa.md.
-_LINKS = (
-    (
-        "link1",
-        "0 0 0.1575",
-        "1 0 0 0",
-        5.76,
-        "0 -0.03 0.12",
-        "0.0333 0.033 0.0123",
-        ("capsule", 0.09, "0 0 0.025 0 -0.03 0.205"),
+Vec3 = tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Link:
+    """One link of the iiwa arm: its frame in its parent, its inertia and its collision geom (iiwa.md).
+
+    Attributes:
+        name: the body's name.
+        pos: position in the parent body [m].
+        quat: orientation in the parent body (wxyz; MuJoCo normalises it).
+        mass: [kg].
+        inertial_pos: the centre of mass in the link's frame [m].
+        inertia: the inertia tensor's diagonal [kg m^2].
+        geom: the collision geom's type, ``capsule`` or ``sphere``.
+        radius: its radius [m].
+        segment: the capsule's axis end points in the link's frame [m] (a sphere: its centre, twice).
+    """
+
+    name: str
+    pos: Vec3
+    quat: tuple[float, float, float, float]
+    mass: float
+    inertial_pos: Vec3
+    inertia: Vec3
+    geom: str
+    radius: float
+    segment: tuple[Vec3, Vec3]
+
+
+def _capsule(a: Vec3, b: Vec3) -> tuple[Vec3, Vec3]:
+    return (a, b)
+
+
+def _sphere(centre: Vec3) -> tuple[Vec3, Vec3]:
+    return (centre, centre)
+
+
+# link1 ... link7, each the child of the one before (link1 of the base).
+LINKS = (
+    Link(
+        "link1", (0, 0, 0.1575), (1, 0, 0, 0), 5.76, (0, -0.03, 0.12), (0.0333, 0.033, 0.0123),
+        "capsule", 0.09, _capsule((0, 0, 0.025), (0, -0.03, 0.205)),
     ),
-    (
-        "link2",
-        "0 0 0.2025",
-        "0 0 1 1",
-        6.35,
-        "0.0003 0.059 0.042",
-        "0.0305 0.0304 0.011",
-        ("capsule", 0.09, "0 0 0.045 0 0.145 0"),
+    Link(
+        "link2", (0, 0, 0.2025), (0, 0, 1, 1), 6.35, (0.0003, 0.059, 0.042), (0.0305, 0.0304, 0.011),
+        "capsule", 0.09, _capsule((0, 0, 0.045), (0, 0.145, 0)),
     ),
-    (
-        "link3",
-        "0 0.2045 0",
-        "0 0 1 1",
-        3.5,
-        "0 0.03 0.13",
-        "0.025 0.0238 0.0076",
-        ("capsule", 0.075, "0 0 0.03 0 0.045 0.22"),
+    Link(
+        "link3", (0, 0.2045, 0), (0, 0, 1, 1), 3.5, (0, 0.03, 0.13), (0.025, 0.0238, 0.0076),
+        "capsule", 0.075, _capsule((0, 0, 0.03), (0, 0.045, 0.22)),
     ),
-    (
-        "link4",
-        "0 0 0.2155",
-        "1 1 0 0",
-        3.5,
-        "0 0.067 0.034",
-        "0.017 0.0164 0.006",
-        ("capsule", 0.08, "0 0 0.04 0 0.147 0"),
+    Link(
+        "link4", (0, 0, 0.2155), (1, 1, 0, 0), 3.5, (0, 0.067, 0.034), (0.017, 0.0164, 0.006),
+        "capsule", 0.08, _capsule((0, 0, 0.04), (0, 0.147, 0)),
     ),
-    (
-        "link5",
-        "0 0.1845 0",
-        "0 0 1 1",
-        3.5,
-        "0.0001 0.021 0.076",
-        "0.01 0.0087 0.00449",
-        ("capsule", 0.07, "0 0 0.021 0 0.04 0.205"),
+    Link(
+        "link5", (0, 0.1845, 0), (0, 0, 1, 1), 3.5, (0.0001, 0.021, 0.076), (0.01, 0.0087, 0.00449),
+        "capsule", 0.07, _capsule((0, 0, 0.021), (0, 0.04, 0.205)),
     ),
-    (
-        "link6",
-        "0 0 0.2155",
-        "1 1 0 0",
-        1.8,
-        "0 0.0006 0.0004",
-        "0.0049 0.0047 0.0036",
-        ("capsule", 0.075, "0 -0.026 0 0 0.03 0"),
+    Link(
+        "link6", (0, 0, 0.2155), (1, 1, 0, 0), 1.8, (0, 0.0006, 0.0004), (0.0049, 0.0047, 0.0036),
+        "capsule", 0.075, _capsule((0, -0.026, 0), (0, 0.03, 0)),
     ),
-    ("link7", "0 0.081 0", "0 0 1 1", 1.2, "0 0 0.02", "0.001 0.001 0.001", ("sphere", 0.052, "0 0 0.007")),
-)
-ARM_BODIES = ("base",) + tuple(name for name, *_ in _LINKS)
+    Link(
+        "link7", (0, 0.081, 0), (0, 0, 1, 1), 1.2, (0, 0, 0.02), (0.001, 0.001, 0.001),
+        "sphere", 0.052, _sphere((0, 0, 0.007)),
+    ),
+)  # fmt: skip
+# The base's collision sphere, in the base's frame.
+BASE_RADIUS = 0.135
+BASE_CENTRE = (-0.02, 0.0, 0.06)
+ARM_BODIES = ("base",) + tuple(link.name for link in LINKS)
 FLANGE_Z = 0.045
 TOOL_RADIUS = 0.06
 TOOL_PLATE = 0.012
@@ -119,25 +133,26 @@ def _arm_xml(cfg: SceneConfig) -> str:
     parts = [
         f'<body name="base" pos="0 0 0"{gc}>'
         '<inertial pos="-0.1 0 0.07" mass="5" diaginertia="0.05 0.06 0.03"/>'
-        f'<geom name="base_col" type="sphere" size="0.135" pos="-0.02 0 0.06" contype="{contype}" '
+        f'<geom name="base_col" type="sphere" size="{BASE_RADIUS}" pos="{_f(BASE_CENTRE)}" contype="{contype}" '
         'conaffinity="0" material="kuka_orange"/>'
         '<geom type="cylinder" size="0.16 0.02" pos="0 0 0.02" contype="0" conaffinity="0" '
         'material="kuka_grey"/>'
     ]
     closing.append("</body>")
-    for j, (name, pos, quat, mass, ipos, inertia, (gtype, radius, where)) in enumerate(_LINKS):
+    for j, link in enumerate(LINKS):
         lim = IIWA_JOINT_LIMITS[j]
         mat = "kuka_orange" if j % 2 == 0 else "kuka_grey"
-        if gtype == "capsule":
-            geom = f'type="capsule" size="{radius}" fromto="{where}"'
+        a, b = link.segment
+        if link.geom == "capsule":
+            geom = f'type="capsule" size="{link.radius}" fromto="{_f(a + b)}"'
         else:
-            geom = f'type="sphere" size="{radius}" pos="{where}"'
+            geom = f'type="sphere" size="{link.radius}" pos="{_f(a)}"'
         parts.append(
-            f'<body name="{name}" pos="{pos}" quat="{quat}"{gc}>'
-            f'<inertial pos="{ipos}" mass="{mass}" diaginertia="{inertia}"/>'
+            f'<body name="{link.name}" pos="{_f(link.pos)}" quat="{_f(link.quat)}"{gc}>'
+            f'<inertial pos="{_f(link.inertial_pos)}" mass="{link.mass}" diaginertia="{_f(link.inertia)}"/>'
             f'<joint name="joint{j + 1}" type="hinge" axis="0 0 1" range="{-lim} {lim}" '
             f'armature="{cfg.armature[j]}"/>'
-            f'<geom name="{name}_col" {geom} contype="{contype}" conaffinity="{conaff}" material="{mat}"/>'
+            f'<geom name="{link.name}_col" {geom} contype="{contype}" conaffinity="{conaff}" material="{mat}"/>'
         )
         closing.append("</body>")
     # The tool: a short shaft and a suction plate whose face carries the grasp site.

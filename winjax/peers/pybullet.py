@@ -13,7 +13,7 @@ benchmark can set the two side by side on the same machine:
 
 Usage (needs the ``peers`` extra: ``pip install -e .[peers]``, a CPU torch first)::
 
-  python -m winjax.bench.pybullet_peer --budget-s 600 --eval-every 10000 \\
+  python -m winjax.peers.pybullet --budget-s 600 --eval-every 10000 \\
       --out runs/peer_pybullet_sb3.json
 
 The module imports neither JAX nor winjax's task (only its result writer): winjax's numbers are copied
