@@ -121,7 +121,7 @@ def env_from_json(d: dict):
 
 
 def _upgrade_env_record(d: dict) -> dict:
-    """A format-1 env record (``{"kind": "window" | "custom", ...}``) in today's form."""
+    """A format-1 env record (``{"kind": "window" | "custom", ...}``) in format 2's form."""
     if "kind" not in d:
         return d
     d = dict(d)
@@ -240,7 +240,7 @@ class CheckpointStore:
         self._manager.wait_until_finished()
 
     def restore_meta(self, step: int | None = None) -> dict:
-        """The step's metadata (a format-1 env record in today's form, so an old run resumes)."""
+        """The step's metadata (a format-1 env record in format 2's form, so an old run resumes)."""
         step = self._step(step)
         meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
         if meta.get("format") not in READABLE_FORMATS:
