@@ -10,22 +10,9 @@ import subprocess
 import sys
 
 import pytest
+from test_cli import TINY
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TINY = [
-    "ppo.num_envs=4",
-    "ppo.unroll_length=4",
-    "ppo.num_minibatches=1",
-    "ppo.num_epochs=1",
-    "ppo.policy_hidden=8",
-    "ppo.value_hidden=8",
-    "env.max_steps=6",
-    "env.nthread=1",
-    "run.eval_every=1",
-    "run.eval_episodes=2",
-    "ppo.demo_slot=0",
-    "run.budget_updates=2",
-]
 
 
 def _run(cmd, cwd, env, timeout=240):
@@ -68,7 +55,9 @@ def test_the_wheel_installs_and_its_commands_run_outside_the_repository(installe
     winjax = str(venv / "bin" / "winjax")
     assert "train" in _run([winjax, "--help"], work, env)
     assert "env" in _run([winjax, "bench", "--help"], work, env)
-    _run([winjax, "train", "--out", "run", "--no-progress", "--set", *TINY], work, env)
+    _run(
+        [winjax, "train", "--out", "run", "--no-progress", "--set", *TINY, "run.budget_updates=2"], work, env
+    )
     with open(work / "run" / "metrics.json") as f:
         assert [e["update"] for e in json.load(f)["history"]["evals"]] == [1, 2]
     _run([winjax, "bench", "env", "--batch", "1", "--steps", "2", "--out", "env.json"], work, env)
