@@ -1,7 +1,4 @@
-"""Do the physics backends agree? C MuJoCo against MJX JAX and MJX Warp, same actions.
-
-Usage: ``python benchmarks/backend_agreement.py --help``; the code is `winjax.bench.backend_agreement`.
-"""
+"""Do the physics backends agree? `winjax.bench.backend_agreement` (``--help``)."""
 
 import sys
 

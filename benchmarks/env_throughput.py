@@ -1,7 +1,4 @@
-"""Environment throughput: control and physics steps/s against batch size (also ``winjax bench env``).
-
-Usage: ``python benchmarks/env_throughput.py --help``; the code is `winjax.bench.env_throughput`.
-"""
+"""Environment steps/s against batch size: `winjax.bench.env_throughput` (``--help``)."""
 
 from winjax.bench.env_throughput import main
 

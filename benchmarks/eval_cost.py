@@ -1,7 +1,4 @@
-"""Eval cost: what a step of the convergence benchmark's evaluation costs, and why.
-
-Usage: ``python benchmarks/eval_cost.py --help``; the code is `winjax.bench.eval_cost`.
-"""
+"""The cost of the convergence benchmark's evals: `winjax.bench.eval_cost` (``--help``)."""
 
 from winjax.bench.eval_cost import main
 

@@ -1,7 +1,4 @@
-"""Scaling over the devices of one host: env steps/s and wall-clock to the threshold.
-
-Usage: ``python benchmarks/scaling.py --help``; the code is `winjax.bench.scaling`.
-"""
+"""Scaling over the devices of one host: `winjax.bench.scaling` (``--help``)."""
 
 from winjax.bench.scaling import main
 

@@ -1,7 +1,4 @@
-"""Training throughput: winjax's PPO against the rollout alone and brax's PPO (also ``winjax bench train``).
-
-Usage: ``python benchmarks/train_throughput.py --help``; the code is `winjax.bench.train_throughput`.
-"""
+"""PPO env steps/s beside the rollout and brax's PPO: `winjax.bench.train_throughput` (``--help``)."""
 
 from winjax.bench.train_throughput import main
 

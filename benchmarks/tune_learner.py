@@ -1,7 +1,4 @@
-"""How many updates the shaped task's learner needs to reach the success threshold, per setting.
-
-Usage: ``python benchmarks/tune_learner.py --help``; the code is `winjax.bench.tune_learner`.
-"""
+"""The learner's updates to the success threshold, per setting: `winjax.bench.tune_learner` (``--help``)."""
 
 import sys
 

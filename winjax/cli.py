@@ -92,14 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default=os.path.join("runs", "env_throughput.json"), help="JSON results path")
     be.set_defaults(fn=cmd_bench_env)
 
-    from winjax.bench.throughput_args import add_train_throughput_arguments
+    from winjax.bench import train_throughput
 
     bt = bsub.add_parser(
         "train",
         help="PPO env steps/s, learning included, against the rollout alone and brax's PPO",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    add_train_throughput_arguments(bt).set_defaults(fn=cmd_bench_train)
+    train_throughput.add_arguments(bt).set_defaults(fn=cmd_bench_train)
 
     from winjax.bench.provenance import RESULTS_DIR
 
