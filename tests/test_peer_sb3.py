@@ -1,4 +1,4 @@
-"""SB3's PPO on winjax's own physics, the convergence benchmark's third peer (winjax/bench/sb3_peer.py).
+"""SB3's PPO on winjax's own physics, the convergence benchmark's third peer (winjax/peers/sb3.py).
 
 Training needs the ``peers`` extra (stable-baselines3 and torch) and is skipped without it; how the
 benchmark reports the peer, or says why it was skipped, is checked either way.
@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from winjax.bench import convergence, sb3_peer
+from winjax.bench import convergence
+from winjax.peers import sb3 as sb3_peer
 
 
 def test_sb3_trains_on_winjax_physics_and_keeps_the_pybullet_peers_record():
@@ -39,7 +40,7 @@ def test_the_benchmark_reports_the_third_peer_or_why_it_was_skipped(monkeypatch)
     p = convergence.preset("cpu")
     assert p.pybullet_budget_s  # the CPU report runs the SB3 peers
     skipped = convergence.run_sb3_winjax(p, log=lambda _: None)
-    assert "pip install -e '.[peers]'" in skipped["skipped"]
+    assert "pip install 'winjax[peers]'" in skipped["skipped"]
     results = {
         "device": "CPU",
         "date": "today",

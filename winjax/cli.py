@@ -36,19 +36,10 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _benchmark(name: str):
-    """A script of the repository's ``benchmarks/`` folder, imported as a module."""
-    import importlib
-
-    folder = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
-    return importlib.import_module(name)
-
-
 def cmd_bench_env(args) -> int:
     check_options(args, "batch steps")
-    env_throughput = _benchmark("env_throughput")
+    from winjax.bench import env_throughput
+
     argv = [
         "--backend",
         args.backend,
@@ -67,7 +58,9 @@ def cmd_bench_train(args) -> int:
     check_options(
         args, "num_envs unroll minibatches epochs hidden updates_per_call max_steps reps contacts_per_env"
     )
-    _benchmark("train_throughput").run(args)
+    from winjax.bench import train_throughput
+
+    train_throughput.run(args)
     return 0
 
 
@@ -114,14 +107,14 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default=os.path.join("runs", "env_throughput.json"), help="JSON results path")
     be.set_defaults(fn=cmd_bench_env)
 
-    from winjax.bench.throughput_args import add_train_throughput_arguments
+    from winjax.bench import train_throughput
 
     bt = bsub.add_parser(
         "train",
         help="PPO env steps/s, learning included, against the rollout alone and brax's PPO",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    add_train_throughput_arguments(bt).set_defaults(fn=cmd_bench_train)
+    train_throughput.add_arguments(bt).set_defaults(fn=cmd_bench_train)
 
     from winjax.bench.provenance import RESULTS_DIR
 

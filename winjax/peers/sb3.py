@@ -4,12 +4,12 @@ PyBullet + SB3 (`winjax.bench.pybullet_peer`) differs from winjax in its simulat
 once. This peer runs the PyBullet peer's task (`peer_env_config`: the 21-number state, the same
 shaping and episode length) on winjax's simulator (C MuJoCo through `winjax.env.gym.WindowEnv`) and
 trains Stable-Baselines3's PPO on it with the PyBullet peer's settings, evals and stopping
-(`winjax.bench.sb3_runner`). Against PyBullet + SB3 only the simulator differs; against winjax, the
+(`winjax.peers.sb3_runner`). Against PyBullet + SB3 only the simulator differs; against winjax, the
 learner (and winjax's richer observation where its preset uses one).
 
 Needs the ``peers`` extra (stable-baselines3, gymnasium, a CPU torch)::
 
-  python -m winjax.bench.sb3_peer --budget-s 600 --eval-every 10000 --out peer_sb3_winjax.json
+  python -m winjax.peers.sb3 --budget-s 600 --eval-every 10000 --out peer_sb3_winjax.json
 
 Nothing here starts JAX on import: the command sets XLA's flags first.
 """
@@ -21,8 +21,8 @@ import dataclasses
 import functools
 import sys
 
-from winjax.bench import sb3_runner
 from winjax.bench.provenance import versions as _versions
+from winjax.peers import sb3_runner
 
 __all__ = ["peer_env_config", "train"]
 
@@ -48,7 +48,7 @@ def train(
     **sb3_overrides,
 ) -> dict:
     """Trains SB3 PPO on ``env_config``'s task (an `EnvConfig`) in winjax's C MuJoCo env (one thread per env, as SB3
-    steps its envs one after another); see `winjax.bench.sb3_runner.train_sb3` for the clock, evals and
+    steps its envs one after another); see `winjax.peers.sb3_runner.train_sb3` for the clock, evals and
     stopping. ``env_rate_s`` > 0 first measures the env's random-action rate for that long."""
     from winjax.env import make_env
     from winjax.env.gym import WindowEnv

@@ -13,7 +13,7 @@ benchmark can set the two side by side on the same machine:
 
 Usage (needs the ``peers`` extra: ``pip install -e .[peers]``, a CPU torch first)::
 
-  python -m winjax.bench.pybullet_peer --budget-s 600 --eval-every 10000 \\
+  python -m winjax.peers.pybullet --budget-s 600 --eval-every 10000 \\
       --out runs/peer_pybullet_sb3.json
 
 The module imports neither JAX nor winjax's task (only its result writer): winjax's numbers are copied
@@ -33,8 +33,9 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from winjax.bench import provenance, sb3_runner
-from winjax.bench.sb3_runner import EVAL_SEED_BASE, SB3_DEFAULTS, device_info, evaluate  # noqa: F401
+from winjax.bench import provenance
+from winjax.peers import sb3_runner
+from winjax.peers.sb3_runner import EVAL_SEED_BASE, SB3_DEFAULTS, device_info, evaluate  # noqa: F401
 
 # --- winjax's task numbers (winjax/scene/config.py, winjax/env/config.py); tests check they agree ----------
 IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
@@ -395,7 +396,7 @@ def train(
     verbose: bool = True,
     **sb3_overrides,
 ) -> dict:
-    """Trains SB3 PPO on `PyBulletWindowEnv` (`winjax.bench.sb3_runner.train_sb3`, which says how the
+    """Trains SB3 PPO on `PyBulletWindowEnv` (`winjax.peers.sb3_runner.train_sb3`, which says how the
     run is clocked, evaluated and stopped). ``env_rate_s`` > 0 measures `measure_env_rate` first."""
     env_kwargs = dict(max_steps=max_steps, shaped=shaped)
     env_rate = measure_env_rate(env_rate_s, seed=seed, **env_kwargs) if env_rate_s > 0 else None

@@ -1,7 +1,7 @@
 """Stable-Baselines3 PPO against a time budget: the loop both SB3 peers of the convergence benchmark run.
 
 The peers differ in their simulator only: PyBullet (`winjax.bench.pybullet_peer`, the paper's stack)
-and winjax's own physics through its gymnasium face (`winjax.bench.sb3_peer`). Both train the same
+and winjax's own physics through its gymnasium face (`winjax.peers.sb3`). Both train the same
 SB3 PPO (`SB3_DEFAULTS`), evaluate the deterministic policy on the same fixed start states, and stop
 at the same budget or success criterion, so what separates them is the simulator, and what separates
 SB3 on winjax's physics from winjax is the learner.
