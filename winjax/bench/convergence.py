@@ -326,9 +326,12 @@ def _paper_task_strategies() -> ConvergencePreset:
     return _paper_task_preset(
         "paper-task-strategies",
         "the paper's task: M1, the paper's strategy (N = 20) and the adaptive reverse-then-forward "
-        "curriculum from demo states (N = 500), 10 seeds x ten demonstrations, in one program",
-        strategies=("paper", "reset"),
-        strategy_n=(("reset", 500),),
+        "curriculum from demo states with the demo rows in every batch (recompute+dapg+reset, N = 500), "
+        "10 seeds x ten demonstrations, in one program",
+        # Without demo rows in the batch the frontier stalled 5 % back from installation on a CPU
+        # run of demo 0 (success from it about 0.2 for 200 updates); with them it walked back 44 %.
+        strategies=("paper", "recompute+dapg+reset"),
+        strategy_n=(("recompute+dapg+reset", 500),),
         # A demo is 5,800-7,900 steps: 320 steps a move covers it in about 20 moves. The task's own
         # episodes last 3000 steps and a curriculum episode a few hundred, so most auto-resets go to
         # the frontier (reset_fraction 0.9) for a fair share of the envs to be there at any time.
