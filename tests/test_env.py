@@ -261,14 +261,12 @@ def test_env_config_names_a_bad_field():
         ValueError, match=r"EnvConfig.warp_graph_mode must be None or one of .*WARP_STAGED.*'warp'"
     ):
         EnvConfig(warp_graph_mode="warp")
-    with pytest.raises(ValueError, match=r"EnvConfig.pickup_threshold must be positive and finite, got -0.1"):
+    with pytest.raises(ValueError, match=r"EnvConfig.pickup_threshold must be a finite number > 0, got -0.1"):
         EnvConfig(pickup_threshold=-0.1)
     assert EnvConfig(warp_graph_mode="WARP_STAGED").warp_graph_mode == "WARP_STAGED"
-    with pytest.raises(ValueError, match=r"EnvConfig.warp_njmax must be None or a positive integer, got 0"):
+    with pytest.raises(ValueError, match=r"EnvConfig.warp_njmax must be None or an integer >= 1, got 0"):
         EnvConfig(warp_njmax=0)
-    with pytest.raises(
-        ValueError, match=r"EnvConfig.warp_naconmax must be None or a positive integer, got 2.5"
-    ):
+    with pytest.raises(ValueError, match=r"EnvConfig.warp_naconmax must be None or an integer >= 1, got 2.5"):
         EnvConfig(warp_naconmax=2.5)
     assert EnvConfig().warp_njmax is None  # winjax's WARP_NJMAX rows, not Warp's 64
 
