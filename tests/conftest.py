@@ -8,6 +8,7 @@ from winjax.runtime import prepare_jax_runtime  # noqa: E402  (imports no JAX)
 prepare_jax_runtime()
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 CACHE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".jax_cache")
 os.environ["WINJAX_JAX_CACHE"] = CACHE  # where `winjax train` and `bench` look: the tests' own cache
@@ -16,8 +17,17 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-def pytest_report_header(config):
-    """The machine and the versions at the top of the run, so a failure names where it happened."""
+@pytest.hookimpl(trylast=True)
+def pytest_configure(config):
+    """The machine and the versions at the top of the run (also under ``-q``, which hides pytest's own
+    header), so a failure names where it happened."""
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        for line in _machine_and_versions():
+            reporter.write_line(line)
+
+
+def _machine_and_versions() -> list[str]:
     import platform
     import subprocess
     from importlib import metadata
@@ -27,7 +37,7 @@ def pytest_report_header(config):
     except (OSError, subprocess.SubprocessError):
         lscpu = ""
     wanted = ("Architecture", "Model name", "Vendor ID", "CPU(s)", "Flags")
-    cpu = [line.strip() for line in lscpu.splitlines() if line.split(":")[0].strip() in wanted]
+    cpu = [" ".join(line.split()) for line in lscpu.splitlines() if line.split(":")[0].strip() in wanted]
     cpu = [line if not line.startswith("Flags") else f"Flags: {len(line.split()) - 1} flags" for line in cpu]
     names = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "scipy", "flax", "optax", "orbax-checkpoint")
     versions = []
@@ -37,9 +47,6 @@ def pytest_report_header(config):
         except metadata.PackageNotFoundError:
             versions.append(f"{name} -")
     return [f"machine: {platform.platform()}; " + "; ".join(cpu), "versions: " + ", ".join(versions)]
-
-
-import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")
