@@ -41,6 +41,7 @@ def add_parser(sub) -> None:
         "the threshold by then are censored where the group stopped, and the results are written",
     )
     c.add_argument("--max-agents", type=int, default=None, help="agents per compiled program")
+    c.add_argument("--eval-every", type=int, default=None, help="updates between evaluations")
     c.add_argument(
         "--strategies",
         default=None,
@@ -155,6 +156,8 @@ def resolve(args):
         changes["budget_minutes"] = args.budget_minutes
     if _at_least("max-agents", args.max_agents, 1) is not None:
         changes["max_agents"] = args.max_agents
+    if _at_least("eval-every", args.eval_every, 1) is not None:
+        changes["criteria"] = dataclasses.replace(p.criteria, eval_every=args.eval_every)
     if args.backend is not None:
         changes["env"] = dataclasses.replace(p.env, backend=args.backend)
     if args.impl is not None:
