@@ -92,18 +92,14 @@ def _table(title: str, defaults: dict[str, str], meanings: dict[str, str], intro
 def reference() -> str:
     sys.path.insert(0, os.path.dirname(HERE))
     from winjax.env.config import EnvConfig
-    from winjax.ppo.config import HParams, PPOConfig
+    from winjax.ppo.config import PPOConfig, hparam_defaults, hparam_docs
     from winjax.ppo.presets import RunConfig
     from winjax.scene.config import SceneConfig
 
     def fields(cls):
         return {f.name: _default(f) for f in dataclasses.fields(cls)}
 
-    hp_defaults = {
-        name: repr(p.default)
-        for name, p in inspect.signature(HParams.create).parameters.items()
-        if p.default is not inspect.Parameter.empty
-    }
+    hp_defaults = {name: repr(value) for name, value in hparam_defaults().items()}
     out = [
         "# Configuration reference",
         "",
@@ -138,7 +134,7 @@ def reference() -> str:
         (
             "`HParams` (`hp.`): hyperparameters that may be swept in one program",
             hp_defaults,
-            _attributes(HParams.__doc__),
+            hparam_docs(),
             "Defaults are `HParams.create`'s.",
         ),
         (

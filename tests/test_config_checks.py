@@ -47,8 +47,15 @@ def _numeric(tp) -> bool:
 
 
 def numeric_fields(cls) -> list[str]:
+    """By name; HParams' groups by their fields' flat names (``reset_fraction``)."""
     hints = typing.get_type_hints(cls)
-    return [f.name for f in dataclasses.fields(cls) if _numeric(hints[f.name])]
+    out = []
+    for f in dataclasses.fields(cls):
+        if cls is ppo_config.HParams and dataclasses.is_dataclass(hints[f.name]):
+            out += [f"{f.name}_{name}" for name in numeric_fields(hints[f.name])]
+        elif _numeric(hints[f.name]):
+            out.append(f.name)
+    return out
 
 
 def _default(cls, name):
@@ -157,7 +164,11 @@ def test_hparams_replace_and_stacked_values_are_checked(data):
         stacked = ppo_config.stack_hparams([hp, hp])
         good = np.asarray(getattr(hp, name))
         column = np.array([good, value], dtype=np.float64 if isinstance(value, float) else good.dtype)
-        bad = dataclasses.replace(stacked, **{name: jnp.asarray(column)})  # unchecked on purpose
+        *group, field = ppo_config.hparam_path(name)
+        owner = getattr(stacked, group[0]) if group else stacked
+        bad = dataclasses.replace(owner, **{field: jnp.asarray(column)})  # unchecked on purpose
+        if group:
+            bad = dataclasses.replace(stacked, **{group[0]: bad})
         with pytest.raises(ValueError, match=rf"^HParams\.{name}"):
             ppo_config.check_hparams(bad)
 

@@ -18,7 +18,7 @@ from winjax.ppo import (
     fill_slot,
     make_ppo,
 )
-from winjax.ppo.demo import demo_slot
+from winjax.ppo.strategies.slot import demo_slot
 
 
 def _rows(n, start, is_demo, valid=None):
@@ -180,8 +180,8 @@ def test_n0_is_bit_identical_to_m1(m1, m2_n0):
 
 def test_demo_rows_per_update(m2_active):
     settings, result = m2_active
-    rows = np.asarray(result.metrics.demo_rows)
-    active = np.asarray(result.metrics.demo_active)
+    rows = np.asarray(result.metrics["demo/rows"])
+    active = np.asarray(result.metrics["demo/active"])
     slot = prog.CONFIG.demo_slot
     for lane, (fraction, demo_index) in enumerate(settings):
         expected = min(round(fraction * slot), prog.DEMO_LENGTHS[demo_index])
@@ -193,15 +193,15 @@ def test_demo_rows_per_update(m2_active):
 def test_demo_statistics_recorded(m2_active):
     _, result = m2_active
     m = result.metrics
-    ratio, clip = np.asarray(m.demo_ratio), np.asarray(m.demo_clip_frac)
+    ratio, clip = np.asarray(m["demo/ratio"]), np.asarray(m["demo/clip_frac"])
     assert np.all(ratio[:, :N_DEMO] > 0) and np.all(ratio[:, N_DEMO:] == 0)
     assert np.all((clip >= 0) & (clip <= 1))
     # Dense demos whose stored v is the return-to-go at the run's γ: every δ is 0, so the paper's
     # buffer gives them zero advantage; normalisation then shifts them to -mean/std of the batch.
-    np.testing.assert_allclose(m.demo_abs_adv_raw[:, :N_DEMO], 0.0, atol=1e-5)
-    assert np.all(np.asarray(m.demo_abs_adv)[:, :N_DEMO] > 0)
+    np.testing.assert_allclose(m["demo/abs_adv_raw"][:, :N_DEMO], 0.0, atol=1e-5)
+    assert np.all(np.asarray(m["demo/abs_adv"])[:, :N_DEMO] > 0)
 
 
 def test_demo_run_differs_from_m1_while_active(m1, m2_active):
     _, result = m2_active
-    assert not np.array_equal(m1.metrics.value_loss[:, 0], result.metrics.value_loss[:, 0])
+    assert not np.array_equal(m1.metrics["ppo/value_loss"][:, 0], result.metrics["ppo/value_loss"][:, 0])

@@ -61,14 +61,14 @@ def test_learning_improves_return(result):
     """Action probes: the training return of the last updates beats the first ones."""
     index = np.asarray(prog.lanes()[0])
     for probe_index in ACTION_PROBES:
-        ret = np.asarray(result.metrics.episode_return)[index == probe_index]
+        ret = np.asarray(result.metrics["train/episode_return"])[index == probe_index]
         assert np.all(ret[:, -20:].mean(1) > ret[:, :5].mean(1) + 0.1)
 
 
 def test_nonfinite_rows_detected_and_left_out(result):
     """A NaN reward (episode step 1) and a NaN observation (made by step 2) are counted exactly."""
     index = np.asarray(prog.lanes()[0])
-    counts = np.asarray(result.metrics.nonfinite_rows)
+    counts = np.asarray(result.metrics["health/nonfinite_rows"])
     cfg = prog.CONFIG
     # Per 4-step episode: step 1's reward, step 2's terminal obs, and step 3's obs are non-finite.
     expected = cfg.num_envs * cfg.unroll_length * 3 // 4
@@ -78,21 +78,21 @@ def test_nonfinite_rows_detected_and_left_out(result):
     lanes = index == prog.NONFINITE_LANE_PROBE
     for leaf in jax.tree.leaves((result.learner.params, result.learner.obs_stats)):
         assert np.all(np.isfinite(np.asarray(leaf)[lanes]))
-    for name in ("policy_loss", "value_loss", "approx_kl", "grad_norm", "reward_mean"):
-        assert np.all(np.isfinite(np.asarray(getattr(result.metrics, name))[lanes])), name
-    assert int(np.sum(result.metrics.nonfinite_grads)) == 0
+    for name in ("ppo/policy_loss", "ppo/value_loss", "ppo/approx_kl", "ppo/grad_norm", "train/reward_mean"):
+        assert np.all(np.isfinite(np.asarray(result.metrics[name])[lanes])), name
+    assert int(np.sum(result.metrics["health/nonfinite_grads"])) == 0
     # The policy never saw the NaN observations (zeroed first), so it gave no NaN action.
-    assert int(np.sum(result.metrics.nonfinite_actions)) == 0
+    assert int(np.sum(result.metrics["health/nonfinite_actions"])) == 0
 
 
 def test_metrics_shapes_and_counters(result):
     n_lanes = prog.lanes()[0].shape[0]
-    assert result.metrics.policy_loss.shape == (n_lanes, prog.CONFIG.num_updates)
-    np.testing.assert_array_equal(result.metrics.update_idx[0], np.arange(prog.CONFIG.num_updates))
+    assert result.metrics["ppo/policy_loss"].shape == (n_lanes, prog.CONFIG.num_updates)
+    np.testing.assert_array_equal(result.metrics["train/update_idx"][0], np.arange(prog.CONFIG.num_updates))
     assert np.all(np.asarray(result.learner.update_idx) == prog.CONFIG.num_updates)
     steps = prog.CONFIG.num_epochs * prog.CONFIG.num_minibatches
-    assert np.all(np.asarray(result.metrics.sgd_steps) == steps)  # no target KL in this config
-    assert np.all(np.asarray(result.metrics.demo_rows) == 0)
+    assert np.all(np.asarray(result.metrics["ppo/sgd_steps"]) == steps)  # no target KL in this config
+    assert np.all(np.asarray(result.metrics["demo/rows"]) == 0)
     # The normaliser saw every finite observation of every update.
     total = prog.CONFIG.num_updates * prog.CONFIG.batch_size
     counts = np.asarray(result.learner.obs_stats.count)

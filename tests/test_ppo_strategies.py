@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 from winjax.ppo import HParams, PPOConfig, demo_set_from_episodes, make_ppo, stack_hparams
-from winjax.ppo import demo as D
 from winjax.ppo import probes as P
+from winjax.ppo import strategies as D
+from winjax.ppo.demo import prepare_rows
+from winjax.ppo.losses import masked_mean
 from winjax.ppo.networks import ActionDist, Params
-from winjax.ppo.train import _masked_quantile
+from winjax.ppo.strategies.slot import masked_quantile
 
 # --- worked examples of the terms ------------------------------------------------------------------
 
@@ -79,7 +81,7 @@ def _three_rows(next_first=2.0):
 def test_recompute_fields_worked_example():
     hp = HParams.create(gamma=0.9, gae_lambda=0.5)
     nets = _StubNetworks()
-    rows = D.prepare_rows(_three_rows(), hp, nets)
+    rows = prepare_rows(_three_rows(), hp, nets)
     out = D.recompute_fields(rows, _NO_PARAMS, None, nets, hp)
     # Stored rewards are on arrival (0.5, 0, 1); leaving a row earns the next row's: r = (0, 1, 0).
     # V = (1, 2, 3), V(s') = (2, 3, -); δ = (0 + 1.8 - 1, 1 + 2.7 - 2, 0 - 3) = (0.8, 1.7, -3)
@@ -96,7 +98,7 @@ def test_recompute_fields_worked_example():
 def test_recompute_cuts_the_trace_where_rows_are_not_successors():
     hp = HParams.create(gamma=0.9, gae_lambda=0.5)
     nets = _StubNetworks()
-    rows = D.prepare_rows(_three_rows(next_first=5.0), hp, nets)
+    rows = prepare_rows(_three_rows(next_first=5.0), hp, nets)
     np.testing.assert_array_equal(rows.cut, [True, False, False])
     out = D.recompute_fields(rows, _NO_PARAMS, None, nets, hp)
     # Row 0 bootstraps from V(s'_0) = 5 and takes nothing from row 1's trace: A_0 = 0 + 4.5 - 1.
@@ -106,9 +108,9 @@ def test_recompute_cuts_the_trace_where_rows_are_not_successors():
 def test_masked_quantiles_nearest_rank():
     x = jnp.array([5.0, 1.0, 3.0, 100.0])
     w = jnp.array([1.0, 1.0, 1.0, 0.0])
-    got = [float(_masked_quantile(x, w, q)) for q in (0.1, 0.5, 0.9)]
+    got = [float(masked_quantile(x, w, q)) for q in (0.1, 0.5, 0.9)]
     assert got == [1.0, 3.0, 5.0]
-    assert float(_masked_quantile(x, jnp.zeros(4), 0.5)) == 0.0
+    assert float(masked_quantile(x, jnp.zeros(4), 0.5)) == 0.0
 
 
 def test_reset_schedule_and_curriculum():
@@ -291,7 +293,7 @@ def _leaves(tree):
 def test_n0_is_m1_bit_for_bit(strategy):
     m1 = jax.tree.map(lambda x: x[0], _result(None))
     m2 = jax.tree.map(lambda x: x[0], _result(strategy))
-    m2 = dataclasses.replace(m2, carry=m2.carry.replace(demo_reset=None))
+    m2 = dataclasses.replace(m2, carry=m2.carry.replace(strategy_state=None))
     a, b = _leaves(m1), _leaves(m2)
     assert len(a) == len(b)
     for x, y in zip(a, b, strict=True):
@@ -307,64 +309,64 @@ def test_one_program_for_every_n(strategy):
     assert fn._cache_size() == 1
     # The active lane differs from M1 while its demos act.
     m1 = _result(None)
-    assert not np.array_equal(result.metrics.policy_loss[1], m1.metrics.policy_loss[1]) or not np.array_equal(
-        result.metrics.value_loss[1], m1.metrics.value_loss[1]
-    )
+    assert not np.array_equal(
+        result.metrics["ppo/policy_loss"][1], m1.metrics["ppo/policy_loss"][1]
+    ) or not np.array_equal(result.metrics["ppo/value_loss"][1], m1.metrics["ppo/value_loss"][1])
 
 
 def test_recompute_ratio_is_one_at_the_start():
     m = _result("recompute").metrics
-    np.testing.assert_allclose(m.demo_ratio_q10[1, :N_ACTIVE], 1.0, rtol=1e-5)
-    np.testing.assert_allclose(m.demo_ratio_q90[1, :N_ACTIVE], 1.0, rtol=1e-5)
-    np.testing.assert_allclose(m.demo_log_ratio_mean[1, :N_ACTIVE], 0.0, atol=1e-5)
-    assert np.all(m.demo_clip_frac_start[1, :N_ACTIVE] == 0)
+    np.testing.assert_allclose(m["demo/ratio_q10"][1, :N_ACTIVE], 1.0, rtol=1e-5)
+    np.testing.assert_allclose(m["demo/ratio_q90"][1, :N_ACTIVE], 1.0, rtol=1e-5)
+    np.testing.assert_allclose(m["demo/log_ratio_mean"][1, :N_ACTIVE], 0.0, atol=1e-5)
+    assert np.all(m["demo/clip_frac_start"][1, :N_ACTIVE] == 0)
 
 
 def test_paper_diagnostics_recorded():
     m = _result("paper").metrics
     active = slice(0, N_ACTIVE)
-    q10, q50, q90 = (np.asarray(getattr(m, f"demo_ratio_q{q}"))[1, active] for q in (10, 50, 90))
+    q10, q50, q90 = (np.asarray(m[f"demo/ratio_q{q}"])[1, active] for q in (10, 50, 90))
     assert np.all((0 < q10) & (q10 <= q50) & (q50 <= q90))
-    assert np.all(np.asarray(m.demo_log_ratio_std)[1, active] > 0)
-    share = np.asarray(m.demo_grad_share)[1]
+    assert np.all(np.asarray(m["demo/log_ratio_std"])[1, active] > 0)
+    share = np.asarray(m["demo/grad_share"])[1]
     assert np.all(np.isfinite(share)) and np.all(share >= 0) and np.all(share[N_ACTIVE:] == 0)
     # Here the paper's demo ratios sit below 1 - ε and their advantages are negative, so the clip
     # removes the demo rows' whole policy gradient; recomputed log p (ratio 1) keeps it.
-    assert np.all(np.asarray(m.demo_clip_frac_start)[1, active] == 1)
-    recomputed = np.asarray(_result("recompute").metrics.demo_grad_share)[1]
+    assert np.all(np.asarray(m["demo/clip_frac_start"])[1, active] == 1)
+    recomputed = np.asarray(_result("recompute").metrics["demo/grad_share"])[1]
     assert np.all(recomputed[active] > 0)
     # Raw advantages of the paper's dense demos are 0 (δ = 0), normalised ones -mean/std of the batch.
-    np.testing.assert_allclose(m.demo_adv_raw_mean[1, active], 0.0, atol=1e-5)
-    assert np.all(np.asarray(m.demo_adv_mean)[1, active] != 0)
-    for name in ("demo_ratio_q50", "demo_grad_share", "demo_adv_mean", "demo_log_ratio_mean"):
-        assert np.all(np.asarray(getattr(m, name))[0] == 0), name
+    np.testing.assert_allclose(m["demo/adv_raw_mean"][1, active], 0.0, atol=1e-5)
+    assert np.all(np.asarray(m["demo/adv_mean"])[1, active] != 0)
+    for name in ("demo/ratio_q50", "demo/grad_share", "demo/adv_mean", "demo/log_ratio_mean"):
+        assert np.all(np.asarray(m[name])[0] == 0), name
 
 
 def test_added_terms_active_for_n_updates():
     m = _result("recompute+dapg+sil+reset").metrics
     k = np.arange(CONFIG.num_updates)
-    np.testing.assert_allclose(m.dapg_weight[1], np.where(k < N_ACTIVE, 0.01 * 0.95**k, 0.0), rtol=1e-6)
-    assert np.all(np.asarray(m.dapg_loss)[1, :N_ACTIVE] != 0) and np.all(
-        np.asarray(m.dapg_loss)[1, N_ACTIVE:] == 0
+    np.testing.assert_allclose(m["dapg/weight"][1], np.where(k < N_ACTIVE, 0.01 * 0.95**k, 0.0), rtol=1e-6)
+    assert np.all(np.asarray(m["dapg/loss"])[1, :N_ACTIVE] != 0) and np.all(
+        np.asarray(m["dapg/loss"])[1, N_ACTIVE:] == 0
     )
-    assert np.all(np.asarray(m.sil_rows)[1, :N_ACTIVE] >= 6)  # the demo's rows, at least
-    assert np.all(np.asarray(m.sil_loss)[1, N_ACTIVE:] == 0)
-    for name in ("dapg_loss", "sil_loss", "dapg_weight", "reset_starts", "reset_back"):
-        assert np.all(np.asarray(getattr(m, name))[0] == 0), name
+    assert np.all(np.asarray(m["sil/rows"])[1, :N_ACTIVE] >= 6)  # the demo's rows, at least
+    assert np.all(np.asarray(m["sil/loss"])[1, N_ACTIVE:] == 0)
+    for name in ("dapg/loss", "sil/loss", "dapg/weight", "reset/starts", "reset/frontier"):
+        assert np.all(np.asarray(m[name])[0] == 0), name
 
 
 def test_reset_strategy_starts_episodes_from_demo_states():
     m = _result("reset").metrics
-    p = np.asarray(m.reset_probability)[1]
+    p = np.asarray(m["reset/probability"])[1]
     # The frontier is still moving back while the demos are on (three moves cross this demo), so p
     # stays at reset_fraction; after N it is 0.
     np.testing.assert_allclose(p[:N_ACTIVE], 0.5, rtol=1e-6)
     assert np.all(p[N_ACTIVE:] == 0)
-    starts = np.asarray(m.reset_starts)[1]
+    starts = np.asarray(m["reset/starts"])[1]
     assert starts[0] > 0 and np.all(starts[N_ACTIVE:] == 0)
     # One-step episodes with positive reward succeed: with threshold 0 the start moves back once per
     # update in which demo-started episodes ended, and stays once the demos are off.
-    back = np.asarray(m.reset_back)[1]
+    back = np.asarray(m["reset/frontier"])[1]
     assert back[N_ACTIVE - 1] >= 1 and np.all(back[N_ACTIVE:] == back[N_ACTIVE - 1])
     assert np.all(np.diff(back) >= 0)
 
@@ -402,10 +404,17 @@ def test_one_program_runs_every_strategy():
         want = _result(name)
         for a, b in zip(_leaves(want.carry.learner.params), _leaves(got.carry.learner.params), strict=True):
             np.testing.assert_allclose(b[i], a[1], rtol=1e-5, atol=1e-6, err_msg=name)
-        for field in ("policy_loss", "value_loss", "episode_return", "dapg_loss", "sil_loss", "reset_starts"):
+        for field in (
+            "ppo/policy_loss",
+            "ppo/value_loss",
+            "train/episode_return",
+            "dapg/loss",
+            "sil/loss",
+            "reset/starts",
+        ):
             np.testing.assert_allclose(
-                getattr(got.metrics, field)[i],
-                getattr(want.metrics, field)[1],
+                got.metrics[field][i],
+                want.metrics[field][1],
                 rtol=1e-5,
                 atol=1e-6,
                 err_msg=f"{name} {field}",
@@ -422,17 +431,38 @@ def test_warm_starts_fit_the_demo():
     carry = init(keys, hp)
     rows = ppo.prepare_demos(HP)
     lanes = [jax.tree.map(lambda x, i=i: x[i], carry.learner) for i in range(2)]
-    log_lik = [
-        float(D._masked_mean(ppo.dist(lr, rows.obs).log_prob(rows.action), rows.weight)) for lr in lanes
-    ]
-    err = [
-        float(D._masked_mean(jnp.square(ppo.value(lr, rows.obs) - rows.to_go), rows.weight)) for lr in lanes
-    ]
+    log_lik = [float(masked_mean(ppo.dist(lr, rows.obs).log_prob(rows.action), rows.weight)) for lr in lanes]
+    err = [float(masked_mean(jnp.square(ppo.value(lr, rows.obs) - rows.to_go), rows.weight)) for lr in lanes]
     assert log_lik[1] > log_lik[0] + 0.1 and err[1] < 0.5 * err[0]
     # N = 0: the plain initial learner.
     plain = jax.vmap(make_ppo(_bank(), CONFIG).init)(keys, hp)
     for x, y in zip(_leaves(plain.learner), _leaves(jax.tree.map(lambda x: x, carry.learner)), strict=True):
         np.testing.assert_array_equal(x[0], y[0])
+
+
+# --- a new strategy: one class and one registry line ------------------------------------------------
+
+
+class _CountActiveUpdates(D.Base):
+    """A toy strategy: counts the updates in which the demos act, in its own part of the carry."""
+
+    metrics = {"toy/active_updates": np.int32(0)}
+
+    def init(self, ppo, env_state, hp, key):
+        return env_state, jnp.zeros((), jnp.int32)
+
+    def finish(self, ppo, state, restart_carry, hp, update_idx):
+        state = state + (update_idx < hp.demo.updates).astype(jnp.int32)
+        return state, {"toy/active_updates": state}
+
+
+def test_a_new_strategy_is_one_class_and_one_registry_line(monkeypatch):
+    monkeypatch.setitem(D.STRATEGIES, "toy", _CountActiveUpdates())
+    cfg = dataclasses.replace(CONFIG, demo_strategy="toy", num_updates=4, bc_steps=0, critic_steps=0)
+    out = jax.jit(make_ppo(_bank(), cfg, _demos()).train)(jax.random.key(0), HP.replace(demo_updates=2))
+    np.testing.assert_array_equal(out.metrics["toy/active_updates"], [1, 2, 2, 2])
+    assert int(out.carry.strategy_state["toy"]) == 2
+    assert out.metrics["demo/rows"].shape == (4,)  # PPO's own metrics as always
 
 
 # --- the window env: demo start states are valid simulator states ----------------------------------
@@ -518,8 +548,8 @@ def _chain_run():
 def test_curriculum_frontier_moves_only_past_the_threshold_and_reaches_the_task_start():
     ppo, hp, out = _chain_run()
     m = out.metrics
-    back, forward = np.asarray(m.reset_back), np.asarray(m.reset_forward)
-    ended, successes = np.asarray(m.reset_ended), np.asarray(m.reset_successes)
+    back, forward = np.asarray(m["reset/frontier"]), np.asarray(m["reset/forward"])
+    ended, successes = np.asarray(m["reset/ended"]), np.asarray(m["reset/successes"])
     threshold, least = float(hp.reset_threshold), int(hp.reset_min_episodes)
     # Replay the counts: the frontier moves (or the forward phase begins) exactly at the updates
     # where the episodes ended at it since its last move reach the threshold.
@@ -537,7 +567,7 @@ def test_curriculum_frontier_moves_only_past_the_threshold_and_reaches_the_task_
     # It walked back to the demo's first state (x = 0, the task's own start), then widened the
     # starts to the task's own: p falls to 0 over reset_forward updates.
     assert back[-1] >= 10 and forward[-1] >= int(hp.reset_forward)
-    p = np.asarray(m.reset_probability)
+    p = np.asarray(m["reset/probability"])
     assert p[0] == 1.0 and p[-1] == 0.0
     # And the policy it leaves solves the task from its own start: push right all the way.
     action = ppo.act(out.carry.learner, jnp.linspace(0.0, 0.9, 10)[:, None])

@@ -89,7 +89,7 @@ def test_tanh_policy_learns_action_probes(trained):
 
 def test_kl_stop_ends_updates_early(trained):
     m = trained.metrics
-    stopped, steps = np.asarray(m.kl_stopped), np.asarray(m.sgd_steps)
+    stopped, steps = np.asarray(m["ppo/kl_stopped"]), np.asarray(m["ppo/sgd_steps"])
     full = CONFIG.num_epochs * CONFIG.num_minibatches
     assert stopped.any(), "target_kl never triggered: the test would not exercise the stop"
     assert np.all(steps[stopped] < full) and np.all(steps[~stopped] == full)
@@ -109,7 +109,7 @@ def test_chunked_run_equals_scanned_run(trained, chunked):
 
 def test_nonfinite_actions_are_counted(trained):
     """A normal run emits none; a policy whose log std went NaN emits NaN for every action of its lane."""
-    assert np.all(np.asarray(trained.metrics.nonfinite_actions) == 0)
+    assert np.all(np.asarray(trained.metrics["health/nonfinite_actions"]) == 0)
     index, keys, hps = _lanes()
     carry = _init_program()(index, keys, hps)
 
@@ -120,7 +120,7 @@ def test_nonfinite_actions_are_counted(trained):
     params = params.replace(policy=jax.tree_util.tree_map_with_path(poison, params.policy))
     carry = carry.replace(learner=carry.learner.replace(params=params))
     _, metrics = _chunk_program()(index, carry, hps)
-    counts = np.asarray(metrics.nonfinite_actions)
+    counts = np.asarray(metrics["health/nonfinite_actions"])
     assert np.all(counts[0] == 0) and np.all(counts[1] == CONFIG.batch_size), counts
 
 
@@ -128,7 +128,7 @@ def test_vmapped_train_shapes_without_compiling():
     train = make_train(prog.bank(0), prog.CONFIG)
     keys = jax.random.split(jax.random.key(0), 3)
     out = jax.eval_shape(jax.vmap(train), keys, stack_hparams([prog.HP] * 3))
-    assert out.metrics.episode_return.shape == (3, prog.CONFIG.num_updates)
+    assert out.metrics["train/episode_return"].shape == (3, prog.CONFIG.num_updates)
     assert out.carry.env_state.obs.shape == (3, prog.CONFIG.num_envs, prog.bank().observation_size)
     assert out.learner.update_idx.shape == (3,)
     assert out.learner.params.policy["params"]["log_std"].dtype == jnp.float32

@@ -4,25 +4,22 @@
 """
 
 from winjax.ppo.config import HParams, PPOConfig, stack_hparams
-from winjax.ppo.demo import (
-    LOG_PROB_PAPER,
+from winjax.ppo.demo import LOG_PROB_PAPER, DemoRows, DemoSet, demo_set_from_episodes
+from winjax.ppo.losses import Batch, Gae, LossStats, compute_gae, masked_mean, normalize_advantage, ppo_loss
+from winjax.ppo.networks import ActionDist, Networks, Params, make_networks
+from winjax.ppo.normalize import ObsStats, init_obs_stats, normalize_obs, update_obs_stats
+from winjax.ppo.rollout import EpisodeTracker, Transition, rollout
+from winjax.ppo.strategies import (
     STRATEGIES,
-    DemoRows,
-    DemoSet,
     DemoSlot,
-    DemoStrategy,
     ResetState,
+    Strategy,
     check_strategies,
     dapg_term,
-    demo_set_from_episodes,
     fill_slot,
     sample_slot,
     sil_terms,
 )
-from winjax.ppo.losses import Batch, Gae, LossStats, compute_gae, normalize_advantage, ppo_loss
-from winjax.ppo.networks import ActionDist, Networks, Params, make_networks
-from winjax.ppo.normalize import ObsStats, init_obs_stats, normalize_obs, update_obs_stats
-from winjax.ppo.rollout import EpisodeTracker, Transition, rollout
 from winjax.ppo.train import (
     PPO,
     Carry,
@@ -44,7 +41,6 @@ __all__ = [
     "DemoRows",
     "DemoSet",
     "DemoSlot",
-    "DemoStrategy",
     "EpisodeTracker",
     "Gae",
     "HParams",
@@ -56,6 +52,7 @@ __all__ = [
     "ResetState",
     "Params",
     "TrainResult",
+    "Strategy",
     "Transition",
     "UpdateMetrics",
     "check_strategies",
@@ -68,6 +65,7 @@ __all__ = [
     "make_ppo",
     "make_train",
     "make_update",
+    "masked_mean",
     "normalize_advantage",
     "normalize_obs",
     "ppo_loss",

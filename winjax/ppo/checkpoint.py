@@ -38,7 +38,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from winjax.env import registry
-from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.config import HPARAM_RULES, HParams, PPOConfig
 from winjax.ppo.train import PPO, Carry, LearnerState, make_ppo
 from winjax.types import EnvState
 
@@ -83,20 +83,20 @@ def ppo_config_from_json(d: dict) -> PPOConfig:
 
 
 def hparams_to_json(hp: HParams) -> dict:
-    """``{field: value or [value per seed]}``."""
-    return {f.name: np.asarray(getattr(hp, f.name)).tolist() for f in dataclasses.fields(hp)}
+    """``{flat field name: value or [value per seed]}``."""
+    return {name: np.asarray(getattr(hp, name)).tolist() for name in HPARAM_RULES}
 
 
 def hparams_from_json(d: dict) -> HParams:
     template = HParams.create()
-    fields = {}
     shape = np.shape(d["policy_lr"])
-    for f in dataclasses.fields(template):
-        default = getattr(template, f.name)
+    fields = {}
+    for name in HPARAM_RULES:
+        default = getattr(template, name)
         # A field added after the checkpoint was written takes its default (per seed).
-        value = d[f.name] if f.name in d else np.broadcast_to(np.asarray(default), shape)
-        fields[f.name] = jnp.asarray(value, default.dtype)
-    return HParams(**fields)
+        value = d[name] if name in d else np.broadcast_to(np.asarray(default), shape)
+        fields[name] = jnp.asarray(value, default.dtype)
+    return template.replace(**fields)
 
 
 def env_to_json(env) -> dict:
@@ -224,8 +224,8 @@ class CheckpointStore:
     def save(self, step: int, carry: Carry, eval_keys: jax.Array, meta: dict) -> None:
         """Writes step ``step`` atomically and waits until it is on disk."""
         rest = {"env_state": carry.env_state, "tracker": carry.tracker, "key": carry.key, "eval": eval_keys}
-        if carry.demo_reset is not None:
-            rest["demo_reset"] = carry.demo_reset
+        if carry.strategy_state is not None:
+            rest["strategy_state"] = carry.strategy_state
         learner, rest = _flat(carry.learner, FORMAT_VERSION), _flat(rest, FORMAT_VERSION)
         meta = dict(meta, format=FORMAT_VERSION, leaves={"learner": len(learner), "rest": len(rest)})
         self._manager.save(
@@ -267,8 +267,8 @@ class CheckpointStore:
             "key": abstract_carry.key,
             "eval": abstract_eval_keys,
         }
-        if abstract_carry.demo_reset is not None:
-            rest_abstract["demo_reset"] = abstract_carry.demo_reset
+        if abstract_carry.strategy_state is not None:
+            rest_abstract["strategy_state"] = abstract_carry.strategy_state
         rest_shardings = None
         if shardings is not None:
             # Replicated over the carry's mesh (the key's own sharding may split seeds).
@@ -279,8 +279,8 @@ class CheckpointStore:
                 "key": rep,
                 "eval": rep,
             }
-            if abstract_carry.demo_reset is not None:
-                rest_shardings["demo_reset"] = shardings.demo_reset
+            if abstract_carry.strategy_state is not None:
+                rest_shardings["strategy_state"] = shardings.strategy_state
         got, meta = self._restore_items(
             step,
             learner=(abstract_carry.learner, None if shardings is None else shardings.learner),
@@ -293,7 +293,7 @@ class CheckpointStore:
             env_state=rest["env_state"],
             tracker=rest["tracker"],
             key=rest["key"],
-            demo_reset=rest.get("demo_reset"),
+            strategy_state=rest.get("strategy_state"),
         )
         return RunState(carry=carry, eval_keys=rest["eval"], meta=meta)
 

@@ -60,12 +60,12 @@ class PPOConfig:
             agent rows exceeds ``1.5 * target_kl`` (Spinning Up's rule). ``None`` disables it.
         demo_slot: rows of each update's batch reserved for demonstrations (0: no slot). The slot is the
             tail of the env-major batch; it holds agent rows whenever no demo row is active there.
-        demo_strategy: which demonstration strategies run: a name of `winjax.ppo.demo.STRATEGIES`, several
+        demo_strategy: which demonstration strategies run: a name of `winjax.ppo.strategies.STRATEGIES`, several
             joined by ``+`` (``"recompute+dapg"``) or a tuple of names. At most one *slot* strategy
             (``paper``, ``recompute``, or ``switch``: either, per run: how demo rows in the batch get
             log p, advantages and targets; without one the slot keeps agent rows); any of the *added*
             ones (``dapg``, ``sil``: loss terms on the demo rows; ``reset``: episodes started from
-            demo states). See `demo_strategies` and `winjax.ppo.demo`.
+            demo states). See `demo_strategies` and `winjax.ppo.strategies`.
         bc_steps: behaviour-cloning warm start: Adam steps on ``-mean log π(a|s)`` over the run's demo
             before the first update (0: none). Runs only when ``hp.demo_updates > 0``.
         critic_steps: critic warm start: Adam steps regressing V(s) on the demo's discounted
@@ -178,120 +178,165 @@ class PPOConfig:
         return cls(**fields)
 
 
+_I32_SIZE = Rule(integer=True, low=0, high=I32_MAX)
+
+
+def _hp(default: float, rule: Rule, doc: str) -> jax.Array:
+    """A field of `HParams` or of one of its groups: its default, rule and meaning, declared once."""
+    return dataclasses.field(metadata={"default": default, "rule": rule, "doc": doc})
+
+
+@struct.dataclass
+class DemoHParams:
+    """``hp.demo``: when and how much the demonstrations act (every strategy)."""
+
+    updates: jax.Array = _hp(
+        0, _I32_SIZE, "N, the number of first updates whose slot holds demonstrations (0: mode M1)."
+    )
+    fraction: jax.Array = _hp(
+        1.0, FRACTION, "fraction of the demo slot filled with demo rows while active (1: the whole slot)."
+    )
+    index: jax.Array = _hp(0, _I32_SIZE, "which demonstration of the `DemoSet` feeds the slot.")
+    recompute: jax.Array = _hp(
+        0,
+        Rule(integer=True, low=0, high=1, note="1: as recompute, 0: as paper"),
+        "the ``switch`` slot strategy: 1 fills the slot as ``recompute``, 0 as ``paper`` (other "
+        "strategies ignore it).",
+    )
+
+
+@struct.dataclass
+class DapgHParams:
+    """``hp.dapg``: the ``dapg`` strategy's demo log-likelihood term."""
+
+    lambda0: jax.Array = _hp(
+        0.01,
+        NONNEGATIVE,
+        "``dapg``: the demo log-likelihood term's weight is ``λ0 · λ1^k`` at update k (defaults 0.01 and "
+        "0.95: ``lam_0``/``lam_1`` of the hand_dapg configs of mjrl's DAPG).",
+    )
+    lambda1: jax.Array = _hp(0.95, FRACTION, "``dapg``: λ1, the per-update decay of that weight.")
+
+
+@struct.dataclass
+class SilHParams:
+    """``hp.sil``: the ``sil`` strategy's self-imitation loss."""
+
+    coef: jax.Array = _hp(1.0, NONNEGATIVE, "``sil``: weight of the self-imitation loss.")
+    value_coef: jax.Array = _hp(
+        0.01,
+        NONNEGATIVE,
+        "``sil``: β, weight of its value term ``(β/2) E[((G - V)+)^2]`` (0.01 as in "
+        "junhyukoh/self-imitation-learning).",
+    )
+
+
+@struct.dataclass
+class ResetHParams:
+    """``hp.reset``: the ``reset`` strategy's reverse-then-forward curriculum."""
+
+    fraction: jax.Array = _hp(
+        0.5,
+        FRACTION,
+        "``reset``: p_0, the fraction of auto-resets that start at the curriculum's frontier while it "
+        "moves back; it falls to 0 over the forward phase, and is 0 once ``k >= N``.",
+    )
+    threshold: jax.Array = _hp(
+        0.5,
+        FRACTION,
+        "``reset``: success rate from the frontier at which it moves ``reset_step`` demo steps "
+        "backwards (or, at the demo's first state, the forward phase begins).",
+    )
+    step: jax.Array = _hp(10, _I32_SIZE, "``reset``: demo steps the frontier moves back each time.")
+    window: jax.Array = _hp(
+        0,
+        _I32_SIZE,
+        "``reset``: each demo-started env begins at its own demo step, uniform in ``[start, start + "
+        "reset_window]`` (clipped to the demo), so a rollout's demo starts spread over the part of the "
+        "demo already learned; 0: all begin at the start.",
+    )
+    min_episodes: jax.Array = _hp(
+        1,
+        Rule(integer=True, low=1, high=I32_MAX),
+        "``reset``: demo-started episodes that must have ended at a frontier before its success rate counts.",
+    )
+    horizon: jax.Array = _hp(
+        0,
+        Rule(integer=True, low=0, high=I32_MAX, note="0: the env's own max_steps"),
+        "``reset``: a demo-started episode is truncated after this many steps more than the demo took "
+        "from its start state (0: the env's own ``max_steps``).",
+    )
+    forward: jax.Array = _hp(
+        20,
+        Rule(integer=True, low=1, high=I32_MAX),
+        "``reset``: updates over which the forward phase widens the starts to the task's own.",
+    )
+
+
+@struct.dataclass
+class WarmstartHParams:
+    """``hp.warmstart``: the behaviour-cloning and critic warm starts (``PPOConfig.bc_steps``)."""
+
+    lr: jax.Array = _hp(1e-3, NONNEGATIVE, "Adam step size of the behaviour-cloning and critic warm starts.")
+
+
 @struct.dataclass
 class HParams:
-    """Hyperparameters that may be swept in one compiled program (all f32/i32 scalars).
+    """Hyperparameters that may be swept in one compiled program (all f32/i32 scalars): PPO's own
+    fields, and one group per strategy (``hp.demo``, ``hp.dapg``, ``hp.sil``, ``hp.reset``,
+    ``hp.warmstart``).
 
     Build with `HParams.create` (which fixes dtypes, so that no value recompiles) and stack several with
-    `stack_hparams` to vmap over them.
-
-    Attributes:
-        policy_lr: Adam step size of the policy network.
-        value_lr: Adam step size of the value network.
-        clip_eps: PPO ratio clip ε.
-        value_clip_eps: clip range of the value update when ``PPOConfig.clip_value``.
-        gamma: discount factor γ.
-        gae_lambda: GAE λ.
-        ent_coef: entropy bonus coefficient.
-        vf_coef: value loss coefficient (the networks are separate and Adam is scale-free, so it only
-            matters through gradient clipping; kept for parity with the usual PPO loss).
-        max_grad_norm: global-norm gradient clip, applied per network (``inf`` disables it).
-        init_log_std: initial log standard deviation of the Gaussian policy.
-        demo_updates: N, the number of first updates whose slot holds demonstrations (0: mode M1).
-        demo_fraction: fraction of the demo slot filled with demo rows while active (1: the whole slot).
-        demo_index: which demonstration of the `DemoSet` feeds the slot.
-        dapg_lambda0, dapg_lambda1: ``dapg``: the demo log-likelihood term's weight is
-            ``λ0 · λ1^k`` at update k (defaults 0.01 and 0.95: ``lam_0``/``lam_1`` of the hand_dapg
-            configs of mjrl's DAPG).
-        sil_coef: ``sil``: weight of the self-imitation loss.
-        sil_value_coef: ``sil``: β, weight of its value term ``(β/2) E[((G - V)+)^2]`` (0.01 as in
-            junhyukoh/self-imitation-learning).
-        reset_fraction: ``reset``: p_0, the fraction of auto-resets that start at the curriculum's
-            frontier while it moves back; it falls to 0 over the forward phase, and is 0 once
-            ``k >= N``.
-        reset_threshold: ``reset``: success rate from the frontier at which it moves
-            ``reset_step`` demo steps backwards (or, at the demo's first state, the forward phase
-            begins).
-        reset_min_episodes: ``reset``: demo-started episodes that must have ended at a frontier
-            before its success rate counts.
-        reset_step: ``reset``: demo steps the frontier moves back each time.
-        reset_window: ``reset``: each demo-started env begins at its own demo step, uniform in
-            ``[start, start + reset_window]`` (clipped to the demo), so a rollout's demo starts
-            spread over the part of the demo already learned; 0: all begin at the start.
-        reset_horizon: ``reset``: a demo-started episode is truncated after this many steps more
-            than the demo took from its start state (0: the env's own ``max_steps``).
-        reset_forward: ``reset``: updates over which the forward phase widens the starts to the
-            task's own.
-        warmstart_lr: Adam step size of the behaviour-cloning and critic warm starts.
-        demo_recompute: the ``switch`` slot strategy: 1 fills the slot as ``recompute``, 0 as
-            ``paper`` (other strategies ignore it).
+    `stack_hparams` to vmap over them. A group's field also goes by its flat name, group and field
+    joined by ``_`` (``hp.reset.fraction`` is ``reset_fraction``, ``hp.demo.updates`` is
+    ``demo_updates``): `create`, `replace` and attribute reads take it. `HPARAM_RULES` lists the flat
+    names with their rules, and each field's meaning is its ``doc`` (`hparam_docs`).
     """
 
-    policy_lr: jax.Array
-    value_lr: jax.Array
-    clip_eps: jax.Array
-    value_clip_eps: jax.Array
-    gamma: jax.Array
-    gae_lambda: jax.Array
-    ent_coef: jax.Array
-    vf_coef: jax.Array
-    max_grad_norm: jax.Array
-    init_log_std: jax.Array
-    demo_updates: jax.Array
-    demo_fraction: jax.Array
-    demo_index: jax.Array
-    dapg_lambda0: jax.Array
-    dapg_lambda1: jax.Array
-    sil_coef: jax.Array
-    sil_value_coef: jax.Array
-    reset_fraction: jax.Array
-    reset_threshold: jax.Array
-    reset_step: jax.Array
-    reset_window: jax.Array
-    reset_min_episodes: jax.Array
-    reset_horizon: jax.Array
-    reset_forward: jax.Array
-    warmstart_lr: jax.Array
-    demo_recompute: jax.Array
+    policy_lr: jax.Array = _hp(3e-4, NONNEGATIVE, "Adam step size of the policy network.")
+    value_lr: jax.Array = _hp(1e-3, NONNEGATIVE, "Adam step size of the value network.")
+    clip_eps: jax.Array = _hp(0.2, POSITIVE, "PPO ratio clip ε.")
+    value_clip_eps: jax.Array = _hp(
+        0.2, POSITIVE, "clip range of the value update when ``PPOConfig.clip_value``."
+    )
+    gamma: jax.Array = _hp(0.99, FRACTION, "discount factor γ.")
+    gae_lambda: jax.Array = _hp(0.95, FRACTION, "GAE λ.")
+    ent_coef: jax.Array = _hp(0.0, NONNEGATIVE, "entropy bonus coefficient.")
+    vf_coef: jax.Array = _hp(
+        0.5,
+        NONNEGATIVE,
+        "value loss coefficient (the networks are separate and Adam is scale-free, so it only matters "
+        "through gradient clipping; kept for parity with the usual PPO loss).",
+    )
+    max_grad_norm: jax.Array = _hp(
+        0.5,
+        Rule(low=0.0, low_open=True, infinite=True, note="inf: no clipping"),
+        "global-norm gradient clip, applied per network (``inf`` disables it).",
+    )
+    init_log_std: jax.Array = _hp(-0.5, FINITE, "initial log standard deviation of the Gaussian policy.")
+    demo: DemoHParams
+    dapg: DapgHParams
+    sil: SilHParams
+    reset: ResetHParams
+    warmstart: WarmstartHParams
 
     @classmethod
-    def create(
-        cls,
-        *,
-        policy_lr: float = 3e-4,
-        value_lr: float = 1e-3,
-        clip_eps: float = 0.2,
-        value_clip_eps: float = 0.2,
-        gamma: float = 0.99,
-        gae_lambda: float = 0.95,
-        ent_coef: float = 0.0,
-        vf_coef: float = 0.5,
-        max_grad_norm: float = 0.5,
-        init_log_std: float = -0.5,
-        demo_updates: int = 0,
-        demo_fraction: float = 1.0,
-        demo_index: int = 0,
-        dapg_lambda0: float = 0.01,
-        dapg_lambda1: float = 0.95,
-        sil_coef: float = 1.0,
-        sil_value_coef: float = 0.01,
-        reset_fraction: float = 0.5,
-        reset_threshold: float = 0.5,
-        reset_step: int = 10,
-        reset_window: int = 0,
-        reset_min_episodes: int = 1,
-        reset_horizon: int = 0,
-        reset_forward: int = 20,
-        warmstart_lr: float = 1e-3,
-        demo_recompute: int = 0,
-    ) -> HParams:
-        """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index).
+    def create(cls, **values) -> HParams:
+        """Builds `HParams` with fixed dtypes (f32, and i32 for the counts and the index) from flat
+        names (``reset_fraction=0.9``); every field not given takes its default.
 
         Raises:
-            ValueError: a value outside what `HPARAM_RULES` allows; the message names the field.
+            ValueError: an unknown name, or a value outside what `HPARAM_RULES` allows; the message
+                names the field.
         """
-        values = dict(locals())  # the keyword arguments, by name
-        return cls(**{name: _hparam(name, values[name]) for name in _HPARAM_DTYPES})
+        return _DEFAULT.replace(**values)
+
+    def __getattr__(self, name: str):
+        # Flat names of group fields (hp.reset_fraction): what presets, sweeps and notebooks use.
+        if name in _GROUP_OF:
+            group, field = _GROUP_OF[name]
+            return getattr(object.__getattribute__(self, group), field)
+        raise AttributeError(f"HParams has no field {name!r}")
 
     @classmethod
     def paper(cls, **overrides) -> HParams:
@@ -318,12 +363,23 @@ class HParams:
 
 
 def _replace_hparams(self: HParams, **changes) -> HParams:
-    """``HParams`` with ``changes``: concrete values are checked and given the field's dtype, as
-    `HParams.create` does; traced ones (inside ``jit`` or ``vmap``) pass unchanged."""
-    for name in changes:
-        if name not in _HPARAM_DTYPES:
+    """``HParams`` with ``changes`` (flat names, or whole groups): concrete values are checked and
+    given the field's dtype, as `create` does; traced ones (inside ``jit`` or ``vmap``) pass
+    unchanged."""
+    own, groups = {}, {}
+    for name, value in changes.items():
+        if name in _GROUPS:
+            own[name] = value
+        elif name in _GROUP_OF:
+            group, field = _GROUP_OF[name]
+            groups.setdefault(group, {})[field] = _hparam(name, value)
+        elif name in HPARAM_RULES:
+            own[name] = _hparam(name, value)
+        else:
             raise ValueError(f"HParams has no field {name!r}")
-    return dataclasses.replace(self, **{k: _hparam(k, v) for k, v in changes.items()})
+    for group, fields in groups.items():
+        own[group] = dataclasses.replace(own.get(group, getattr(self, group)), **fields)
+    return dataclasses.replace(self, **own)
 
 
 HParams.replace = _replace_hparams  # flax's own replace (set by the decorator) does no checks
@@ -351,36 +407,37 @@ PPO_RULES = {
     "obs_clip": POSITIVE,
 }
 
-_I32_SIZE = Rule(integer=True, low=0, high=I32_MAX)
-HPARAM_RULES = {
-    "policy_lr": NONNEGATIVE,
-    "value_lr": NONNEGATIVE,
-    "clip_eps": POSITIVE,
-    "value_clip_eps": POSITIVE,
-    "gamma": FRACTION,
-    "gae_lambda": FRACTION,
-    "ent_coef": NONNEGATIVE,
-    "vf_coef": NONNEGATIVE,
-    "max_grad_norm": Rule(low=0.0, low_open=True, infinite=True, note="inf: no clipping"),
-    "init_log_std": FINITE,
-    "demo_updates": _I32_SIZE,
-    "demo_fraction": FRACTION,
-    "demo_index": _I32_SIZE,
-    "dapg_lambda0": NONNEGATIVE,
-    "dapg_lambda1": FRACTION,
-    "sil_coef": NONNEGATIVE,
-    "sil_value_coef": NONNEGATIVE,
-    "reset_fraction": FRACTION,
-    "reset_threshold": FRACTION,
-    "reset_step": _I32_SIZE,
-    "reset_window": _I32_SIZE,
-    "reset_min_episodes": Rule(integer=True, low=1, high=I32_MAX),
-    "reset_horizon": Rule(integer=True, low=0, high=I32_MAX, note="0: the env's own max_steps"),
-    "reset_forward": Rule(integer=True, low=1, high=I32_MAX),
-    "warmstart_lr": NONNEGATIVE,
-    "demo_recompute": Rule(integer=True, low=0, high=1, note="1: as recompute, 0: as paper"),
+_GROUPS = {
+    "demo": DemoHParams,
+    "dapg": DapgHParams,
+    "sil": SilHParams,
+    "reset": ResetHParams,
+    "warmstart": WarmstartHParams,
 }
+_GROUP_OF = {f"{g}_{f.name}": (g, f.name) for g, t in _GROUPS.items() for f in dataclasses.fields(t)}
+_FIELDS = {f.name: f for f in dataclasses.fields(HParams) if f.name not in _GROUPS}
+_FIELDS.update(
+    {flat: {f.name: f for f in dataclasses.fields(_GROUPS[g])}[name] for flat, (g, name) in _GROUP_OF.items()}
+)
+
+# What each numeric field may hold (`winjax.checks`), by flat name; every field has a rule.
+HPARAM_RULES = {name: f.metadata["rule"] for name, f in _FIELDS.items()}
 _HPARAM_DTYPES = {name: jnp.int32 if rule.integer else jnp.float32 for name, rule in HPARAM_RULES.items()}
+
+
+def hparam_path(name: str) -> tuple[str, ...]:
+    """Where flat name ``name`` sits in `HParams`: ``("reset", "fraction")``, or ``("gamma",)``."""
+    return _GROUP_OF.get(name, (name,))
+
+
+def hparam_defaults() -> dict[str, float]:
+    """Each field's default, by flat name."""
+    return {name: f.metadata["default"] for name, f in _FIELDS.items()}
+
+
+def hparam_docs() -> dict[str, str]:
+    """Each field's meaning, by flat name."""
+    return {name: f.metadata["doc"] for name, f in _FIELDS.items()}
 
 
 def _hparam(name: str, value) -> jax.Array:
@@ -409,3 +466,16 @@ def check_hparams(hp: HParams) -> HParams:
         if not isinstance(value, jax.core.Tracer):
             check_elements(f"HParams.{name}", value, rule)
     return hp
+
+
+_DEFAULT = HParams(
+    **{
+        name: _hparam(name, _FIELDS[name].metadata["default"])
+        for name in HPARAM_RULES
+        if name not in _GROUP_OF
+    },
+    **{
+        g: t(**{f.name: _hparam(f"{g}_{f.name}", f.metadata["default"]) for f in dataclasses.fields(t)})
+        for g, t in _GROUPS.items()
+    },
+)

@@ -469,7 +469,7 @@ def train(
             interrupts.point("train")
             t0 = time.perf_counter()
             carry, metrics = program(carry, hp)
-            metrics: UpdateMetrics = to_host(metrics)
+            metrics = records.flat_metrics(to_host(metrics))
             chunk_s = time.perf_counter() - t0
             interrupts.point("eval")
             t1 = time.perf_counter()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import optax
 from flax import struct
 
 from winjax.ppo.config import HParams
@@ -202,3 +203,11 @@ def ppo_loss(
     dist = networks.dist(params.policy, obs_stats, batch.obs)
     value = networks.value(params.value, obs_stats, batch.obs)
     return ppo_terms(dist.log_prob(batch.action), dist.entropy(), value, batch, hp, clip_value)
+
+
+def optimizer(lr: jax.Array, max_grad_norm: jax.Array, eps: float) -> optax.GradientTransformation:
+    """Adam after a global-norm clip. Built inside the traced update from traced hyperparameters; its
+    state does not depend on them."""
+    return optax.chain(
+        optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=eps), optax.scale(-lr)
+    )

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from winjax.checks import COUNT, Rule, check_fields
 from winjax.env.config import EnvConfig
-from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.config import HPARAM_RULES, HParams, PPOConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,7 +237,7 @@ def _build_dataclass(obj, settings: dict, prefix: str):
 
 
 def _build_hparams(hp: HParams, settings: dict) -> HParams:
-    names = [f.name for f in dataclasses.fields(hp)]
+    names = list(HPARAM_RULES)
     changes = {}
     for name, text in settings.items():
         where = f"hp.{name}"

@@ -12,6 +12,7 @@ import json
 import math
 import os
 from collections.abc import Sequence
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -29,15 +30,38 @@ def _py(x):
     return v
 
 
+# The run files' names of the namespaced metrics that do not follow ``namespace_name``.
+_FLAT_NAMES = {"reset/frontier": "reset_back"}
+_BARE = ("train", "ppo", "health")  # namespaces whose metrics keep their bare names
+
+
+def flat_name(name: str) -> str:
+    """The run files' column of a namespaced metric: ``ppo/approx_kl -> approx_kl``, ``demo/rows ->
+    demo_rows``, ``reset/frontier -> reset_back``."""
+    if name in _FLAT_NAMES:
+        return _FLAT_NAMES[name]
+    space, _, rest = name.partition("/")
+    return rest if space in _BARE else f"{space}_{rest}"
+
+
+def flat_metrics(metrics: dict) -> SimpleNamespace:
+    """The update metrics (`winjax.ppo.train.UpdateMetrics`) under the run files' flat names, as
+    attributes (``m.demo_rows``); the one place the namespaced names meet the files' columns."""
+    return SimpleNamespace(**{flat_name(k): v for k, v in metrics.items()})
+
+
 def rows_from_tree(tree, prefix: dict, seeds: int, axis_updates: bool) -> list[dict]:
     """Rows from a host copy of a metrics struct.
 
     Args:
-        tree: a flax struct of numpy arrays, ``[S, U]`` per field (``axis_updates``) or ``[S]``.
+        tree: a flax struct or namespace of numpy arrays, ``[S, U]`` per field (``axis_updates``) or
+            ``[S]``; a dict of namespaced metrics goes through `flat_metrics` first.
         prefix: fields put first in each row; values may be lists indexed ``[u]`` (``axis_updates``).
         seeds: S.
         axis_updates: whether the arrays have the update axis.
     """
+    if isinstance(tree, dict):
+        tree = flat_metrics(tree)
     fields = {k: np.asarray(v) for k, v in vars(tree).items()}
     rows = []
     n = next(iter(fields.values())).shape[1] if axis_updates else 1

@@ -117,7 +117,7 @@ def carry_shardings(carry: Carry, mesh: Mesh) -> Carry:
         env_state=jax.tree.map(lambda x: split if x.ndim >= 2 else rep, carry.env_state),
         tracker=jax.tree.map(lambda _: split, carry.tracker),
         key=rep,
-        demo_reset=jax.tree.map(lambda x: split if x.ndim >= 2 else rep, carry.demo_reset),
+        strategy_state=jax.tree.map(lambda x: split if x.ndim >= 2 else rep, carry.strategy_state),
     )
 
 

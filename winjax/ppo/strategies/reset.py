@@ -1,0 +1,278 @@
+"""``reset``: episodes started from the demo's stored simulator states, an adaptive
+reverse-then-forward curriculum (RFCL, Tao et al. 2024).
+
+A fraction p_k of the training envs' auto-resets start at the curriculum's frontier: it moves backwards
+from installation as the episodes started there succeed, and once it has reached the demo's first
+state the starts widen to the task's own (`ResetState`, `reset_hook`, `advance_curriculum`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from winjax.ppo.config import HParams
+from winjax.ppo.demo import DemoSet
+from winjax.ppo.strategies.base import Base, Restart
+from winjax.types import EnvState
+
+
+@struct.dataclass
+class ResetState:
+    """The ``reset`` strategy's part of the carry: an adaptive reverse-then-forward curriculum.
+
+    Episodes start at a frontier state of the run's demonstration, ``back`` demo steps before its end.
+    The frontier moves back once the episodes started from it succeed often enough; once it has
+    reached the demo's first state and succeeds from there, the start distribution widens to the
+    task's own over ``reset_forward`` updates (the forward phase), as in RFCL (Tao et al. 2024).
+
+    Attributes:
+        back: i32[]: demo steps back from the demo's last start; the frontier's index is
+            ``max(L - 1 - back, 0)`` for a demo of L starts.
+        from_demo: bool[B]: env b's current episode started from a demo state.
+        ended: i32[]: demo-started episodes that ended since the frontier last moved.
+        successes: i32[]: those of them that succeeded.
+        forward: i32[]: updates into the forward phase (-1: still moving back).
+    """
+
+    back: jax.Array
+    from_demo: jax.Array
+    ended: jax.Array
+    successes: jax.Array
+    forward: jax.Array
+
+    @classmethod
+    def zeros(cls, num_envs: int) -> ResetState:
+        zero = jnp.zeros((), jnp.int32)
+        return cls(
+            back=zero,
+            from_demo=jnp.zeros((num_envs,), bool),
+            ended=zero,
+            successes=zero,
+            forward=jnp.full((), -1, jnp.int32),
+        )
+
+    @property
+    def frontier_rate(self) -> jax.Array:
+        """f32[]: success rate from the frontier since it last moved (0 before any episode ended)."""
+        return self.successes.astype(jnp.float32) / jnp.maximum(self.ended, 1).astype(jnp.float32)
+
+
+@struct.dataclass
+class ResetStats:
+    """Counts of one rollout: demo starts made, demo-started episodes that ended, and their successes."""
+
+    starts: jax.Array
+    ended: jax.Array
+    successes: jax.Array
+
+
+def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> jax.Array:
+    """p_k, the chance that an auto-reset starts at the curriculum instead of the task's own start.
+
+    ``reset_fraction`` while the frontier moves back; in the forward phase it falls linearly to 0
+    over ``reset_forward`` updates; 0 once ``k >= N``.
+    """
+    p0 = jnp.clip(hp.reset.fraction, 0.0, 1.0)
+    span = jnp.maximum(hp.reset.forward, 1).astype(jnp.float32)
+    fading = jnp.clip(1.0 - state.forward.astype(jnp.float32) / span, 0.0, 1.0)
+    p = jnp.where(state.forward < 0, p0, p0 * fading)
+    return jnp.where(update_idx < hp.demo.updates, p, 0.0)
+
+
+def last_start(demos: DemoSet, hp: HParams) -> jax.Array:
+    """i32[]: the index of demo ``hp.demo.index``'s last start state (0 for an empty demo)."""
+    return jnp.maximum(jnp.sum(demos.start_mask[hp.demo.index].astype(jnp.int32)) - 1, 0)
+
+
+def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array:
+    """i32[]: the start state of demo ``hp.demo.index`` that ``back`` steps back from its end is."""
+    last = last_start(demos, hp)
+    return jnp.clip(last - back, 0, last)
+
+
+def demo_start_indices(
+    demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
+) -> jax.Array:
+    """i32[num_envs]: the demo steps episodes start from: each ``U{0..reset_window}`` demo steps after
+    the frontier (clipped to the demo's last start)."""
+    offsets = jax.random.randint(key, (num_envs,), 0, jnp.maximum(hp.reset.window, 0) + 1)
+    return jnp.minimum(reset_start_index(demos, hp, back) + offsets, last_start(demos, hp))
+
+
+def demo_start_state(
+    env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
+) -> EnvState:
+    """One first `EnvState` per env (leading axis ``[num_envs]``) of episodes started from the
+    curriculum's demo states (`demo_start_indices`).
+
+    With ``hp.reset.horizon > 0`` such an episode is truncated (and bootstrapped) after
+    ``reset_horizon`` steps more than the demo took from its start state: an episode from near the
+    end of a demo is short, so the envs come back to the frontier often even when the task's own
+    episodes are long (the paper's 3000 steps)."""
+    key_index, key_env = jax.random.split(key)
+    indices = demo_start_indices(demos, hp, back, key_index, num_envs)
+    starts = jax.tree.map(lambda x: x[hp.demo.index][indices], demos.starts)
+    state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
+    # Envs without a step limit of their own (the probes) keep their episodes as they are.
+    max_steps = getattr(getattr(env, "config", None), "max_steps", None)
+    if max_steps is None:
+        return state
+    horizon = jnp.minimum(hp.reset.horizon + (last_start(demos, hp) - indices), max_steps)
+    step = jnp.where(hp.reset.horizon > 0, max_steps - horizon, state.step).astype(state.step.dtype)
+    return state.replace(step=step)
+
+
+def reset_hook(start: EnvState, p: jax.Array):
+    """The rollout's restart hook: each auto-reset becomes ``start`` with probability ``p``.
+
+    ``start`` is one state for every env, or one per env (a leading ``[B]`` axis).
+
+    Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
+    ResetStats, key)``. A demo start keeps the step's reward, done, truncated, terminal_obs, key and
+    nonfinite (they describe the finished episode and the env's own random stream) and takes the
+    physics, observation, episode step and task flags of ``start``.
+    """
+
+    def hook(carry, nxt: EnvState):
+        from_demo, stats, key = carry
+        key, key_pick = jax.random.split(key)
+        done = nxt.done
+        chosen = done & jax.random.bernoulli(key_pick, p, done.shape)
+        success = done & ~nxt.truncated & (nxt.reward > 0)
+        ended = done & from_demo
+
+        def pick(fresh, old):
+            if old.ndim == 0 or old.shape[0] != chosen.shape[0]:
+                # Not per env: MJX Warp shares some buffers (contacts, empty fields) across worlds.
+                return old
+            mask = chosen.reshape(chosen.shape + (1,) * (old.ndim - 1))
+            fresh = fresh if fresh.ndim == old.ndim else fresh[None]
+            return jnp.where(mask, fresh.astype(old.dtype), old)
+
+        replaced = jax.tree.map(
+            pick,
+            (start.physics, start.obs, start.step, start.task),
+            (
+                nxt.physics,
+                nxt.obs,
+                nxt.step,
+                nxt.task,
+            ),
+        )
+        physics, obs, step, task = replaced
+        nxt = nxt.replace(physics=physics, obs=obs, step=step, task=task)
+        stats = ResetStats(
+            starts=stats.starts + jnp.sum(chosen.astype(jnp.int32)),
+            ended=stats.ended + jnp.sum(ended.astype(jnp.int32)),
+            successes=stats.successes + jnp.sum((ended & success).astype(jnp.int32)),
+        )
+        from_demo = jnp.where(done, chosen, from_demo)
+        return (from_demo, stats, key), nxt
+
+    return hook
+
+
+def advance_curriculum(
+    state: ResetState,
+    stats: ResetStats,
+    hp: HParams,
+    active: jax.Array,
+    from_demo: jax.Array,
+    last: jax.Array,
+) -> ResetState:
+    """One update of the curriculum (only while ``active``).
+
+    The rollout's demo-started episodes that ended add to the frontier's counts. Once at least
+    ``reset_min_episodes`` have ended there and their success rate is at least ``reset_threshold``,
+    the frontier moves ``reset_step`` demo steps back and its counts start again, or, if it already
+    stood at the demo's first state (``back >= last``), the forward phase begins. In the forward
+    phase ``forward`` counts updates.
+    """
+    ended = state.ended + stats.ended
+    successes = state.successes + stats.successes
+    rate = successes.astype(jnp.float32) / jnp.maximum(ended, 1).astype(jnp.float32)
+    reverse = state.forward < 0
+    passed = (
+        active & reverse & (ended >= jnp.maximum(hp.reset.min_episodes, 1)) & (rate >= hp.reset.threshold)
+    )
+    at_start = state.back >= last
+    move = passed & ~at_start
+    begin_forward = passed & at_start
+    forward = jnp.where(begin_forward, 0, jnp.where(~reverse & active, state.forward + 1, state.forward))
+    return ResetState(
+        back=state.back + jnp.where(move, hp.reset.step, 0),
+        from_demo=from_demo,
+        ended=jnp.where(passed, 0, ended),
+        successes=jnp.where(passed, 0, successes),
+        forward=forward.astype(jnp.int32),
+    )
+
+
+def _no_stats() -> ResetStats:
+    zero = jnp.zeros((), jnp.int32)
+    return ResetStats(zero, zero, zero)
+
+
+class Reset(Base):
+    """The curriculum: its carry part is a `ResetState`; it restarts episodes in the rollout."""
+
+    kind = "start"
+    metrics = {
+        "reset/starts": np.int32(0),
+        "reset/ended": np.int32(0),
+        "reset/successes": np.int32(0),
+        "reset/frontier": np.int32(0),
+        "reset/frontier_rate": np.float32(0.0),
+        "reset/forward": np.int32(-1),
+        "reset/probability": np.float32(0.0),
+    }
+    off = {"reset_fraction": 0.0}
+
+    def validate(self, env, config, demos) -> None:
+        if demos is None:
+            return
+        if demos.starts is None or demos.start_mask is None:
+            raise ValueError("the reset strategy needs DemoSet.starts (the demos' simulator states)")
+        if not hasattr(env, "start_from"):
+            raise ValueError("the reset strategy needs an env with start_from(start, key)")
+
+    def init(self, ppo, env_state, hp, key):
+        """The first episodes start at the curriculum's frontier with its probability, as later
+        auto-resets do: otherwise every env would first run a whole episode of the task's own (3000
+        steps on the paper's task) before the curriculum saw any. With N = 0 the probability is 0
+        and the states are M1's; the keys are M1's too (a fold of the env key, not a new split)."""
+        num_envs = ppo.config.num_envs
+        reset = ResetState.zeros(num_envs)
+        key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
+        start = demo_start_state(ppo.env, ppo.demos, hp, reset.back, key_state, num_envs)
+        p = reset_probability(hp, jnp.zeros((), jnp.int32), reset)
+        everyone = env_state.replace(done=jnp.ones_like(env_state.done))
+        (from_demo, _, _), started = reset_hook(start, p)((reset.from_demo, _no_stats(), key_hook), everyone)
+        return started.replace(done=env_state.done), reset.replace(from_demo=from_demo)
+
+    def restart(self, ppo, state, hp, update_idx, key):
+        with jax.named_scope("ppo/demo_reset"):
+            key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
+            start = demo_start_state(ppo.env, ppo.demos, hp, state.back, key_state, ppo.config.num_envs)
+            p = reset_probability(hp, update_idx, state)
+            return Restart(
+                hook=reset_hook(start, p),
+                carry=(state.from_demo, _no_stats(), key_hook),
+                metrics={"reset/probability": p},
+            )
+
+    def finish(self, ppo, state, restart_carry, hp, update_idx):
+        from_demo, stats, _ = restart_carry
+        active = update_idx < hp.demo.updates
+        state = advance_curriculum(state, stats, hp, active, from_demo, last_start(ppo.demos, hp))
+        return state, {
+            "reset/starts": stats.starts,
+            "reset/ended": stats.ended,
+            "reset/successes": stats.successes,
+            "reset/frontier": state.back,
+            "reset/frontier_rate": state.frontier_rate,
+            "reset/forward": state.forward,
+        }
