@@ -443,7 +443,7 @@ def test_warm_starts_fit_the_demo():
 # --- a new strategy: one class and one registry line ------------------------------------------------
 
 
-class _CountActiveUpdates(D.Base):
+class _CountActiveUpdates(D.Strategy):
     """A toy strategy: counts the updates in which the demos act, in its own part of the carry."""
 
     metrics = {"toy/active_updates": np.int32(0)}

@@ -75,7 +75,7 @@ def bench_winjax(env, config, hp, updates_per_call: int, reps: int) -> dict:
         "updates_per_s": updates_per_call / best,
         "peak_bytes": peak_bytes(),
         "memory_analysis": memory_analysis(compiled),
-        "nonfinite_rows": int(jax.device_get(m.nonfinite_rows).sum()),
+        "nonfinite_rows": int(jax.device_get(m["health/nonfinite_rows"]).sum()),
     }
 
 

@@ -10,7 +10,7 @@ from `HParams`: one compiled program serves every N, and with N = 0 a run is M1'
 strategy can also be switched off by its weights, so one program compiled for the union of several
 compositions (`union_strategy`) runs each of them (`hparams_for`).
 
-A new strategy is one module with a subclass of `Base` and one line in `STRATEGIES`.
+A new strategy is one module with a subclass of `Strategy` and one line in `STRATEGIES`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from winjax.ppo.config import HParams
-from winjax.ppo.strategies.base import Base, Restart, Strategy
+from winjax.ppo.strategies.base import Restart, Strategy
 from winjax.ppo.strategies.dapg import Dapg, dapg_term, dapg_weight
 from winjax.ppo.strategies.reset import (
     Reset,
@@ -121,7 +121,6 @@ def hparams_for(hp: HParams, own: tuple[str, ...], union: tuple[str, ...]) -> HP
 
 __all__ = [
     "STRATEGIES",
-    "Base",
     "Dapg",
     "DemoSlot",
     "Paper",

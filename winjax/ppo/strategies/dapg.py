@@ -8,7 +8,7 @@ import numpy as np
 
 from winjax.ppo.config import HParams
 from winjax.ppo.losses import masked_mean
-from winjax.ppo.strategies.base import Base
+from winjax.ppo.strategies.base import Strategy
 
 
 def dapg_weight(hp: HParams, update_idx: jax.Array) -> jax.Array:
@@ -23,7 +23,7 @@ def dapg_term(log_prob: jax.Array, weight: jax.Array, coef: jax.Array) -> jax.Ar
     return -coef * masked_mean(log_prob, weight)
 
 
-class Dapg(Base):
+class Dapg(Strategy):
     """Adds `dapg_term` on all the run's valid demo rows, every minibatch step."""
 
     kind = "loss"

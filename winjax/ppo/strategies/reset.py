@@ -15,7 +15,7 @@ from flax import struct
 
 from winjax.ppo.config import HParams
 from winjax.ppo.demo import DemoSet
-from winjax.ppo.strategies.base import Base, Restart
+from winjax.ppo.strategies.base import Restart, Strategy
 from winjax.types import EnvState
 
 
@@ -216,7 +216,7 @@ def _no_stats() -> ResetStats:
     return ResetStats(zero, zero, zero)
 
 
-class Reset(Base):
+class Reset(Strategy):
     """The curriculum: its carry part is a `ResetState`; it restarts episodes in the rollout."""
 
     kind = "start"

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from winjax.ppo.losses import masked_mean
-from winjax.ppo.strategies.base import Base
+from winjax.ppo.strategies.base import Strategy
 
 
 def sil_terms(
@@ -43,7 +43,7 @@ def _flatten_env_major(x: jax.Array) -> jax.Array:
     return jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])
 
 
-class Sil(Base):
+class Sil(Strategy):
     """``sil_coef · (policy term + sil_value_coef · value term)`` of `sil_terms` while ``k < N``."""
 
     kind = "loss"

@@ -26,7 +26,7 @@ from winjax.ppo.demo import DemoRows
 from winjax.ppo.losses import Batch, compute_gae, masked_mean
 from winjax.ppo.networks import Networks, Params
 from winjax.ppo.normalize import ObsStats
-from winjax.ppo.strategies.base import Base
+from winjax.ppo.strategies.base import Strategy
 
 
 def sample_slot(
@@ -195,7 +195,7 @@ def _batch_of(rows: Batch) -> Batch:
     return rows.as_batch() if isinstance(rows, DemoRows) else rows
 
 
-class Slot(Base):
+class Slot(Strategy):
     """A slot strategy: `slot_rows` gives the rows that go into the slot."""
 
     kind = "slot"
