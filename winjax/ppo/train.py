@@ -263,7 +263,7 @@ class PPO:
         for name, strategy in hooks:
             r = strategy.restart(self, states.get(name), hp, k, key_demo)
             if r is not None:
-                restart, restart_name = r, name
+                restart, restart_owner = r, strategy
                 metrics.update(r.metrics)
 
         with jax.named_scope("ppo/rollout"):
@@ -330,7 +330,7 @@ class PPO:
         n_episodes = jnp.maximum(ep.episodes, 1)
         env_resets = jnp.sum(out.env_state.nonfinite - carry.env_state.nonfinite)
         for name, strategy in hooks:
-            restart_carry = out.restart_carry if restart is not None and name == restart_name else None
+            restart_carry = out.restart_carry if restart is not None and strategy is restart_owner else None
             state, own = strategy.finish(self, states.get(name), restart_carry, hp, k)
             if state is not None:
                 states[name] = state
