@@ -10,7 +10,7 @@ import numpy as np
 import ppo_programs as prog
 import pytest
 
-from winjax.ppo import HParams, PPOConfig, make_ppo, make_train, stack_hparams
+from winjax.ppo import HParams, PPOConfig, make_ppo, make_train, records, stack_hparams
 from winjax.ppo import probes as P
 
 PROBES = (P.ActionRewardProbe(target=0.5), P.DelayedActionProbe(target=-0.5))
@@ -105,6 +105,24 @@ def test_chunked_run_equals_scanned_run(trained, chunked):
         np.testing.assert_array_equal(x, y)
     for x, y in zip(_leaves(trained.metrics), _leaves(metrics), strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+# The run files' columns of the update metrics (what the driver, the benchmark and their readers use).
+ROW_COLUMNS = """update_idx episodes episode_return episode_length reward_mean policy_loss value_loss entropy
+approx_kl clip_frac grad_norm explained_variance policy_std sgd_steps kl_stopped demo_active demo_rows
+demo_ratio demo_clip_frac demo_abs_adv demo_abs_adv_raw demo_adv_mean demo_adv_raw_mean
+demo_log_ratio_mean demo_log_ratio_std demo_ratio_q10 demo_ratio_q50 demo_ratio_q90 demo_clip_frac_start
+demo_grad_share dapg_loss sil_loss dapg_weight sil_rows reset_starts reset_ended reset_successes reset_back
+reset_frontier_rate reset_forward reset_probability nonfinite_rows nonfinite_grads env_nonfinite_resets
+nonfinite_actions""".split()
+
+
+def test_namespaced_metrics_keep_the_run_files_columns(trained):
+    assert all("/" in name for name in trained.metrics)
+    flat = vars(records.flat_metrics(trained.metrics))
+    assert sorted(flat) == sorted(ROW_COLUMNS)
+    np.testing.assert_array_equal(flat["reset_back"], trained.metrics["reset/frontier"])
+    np.testing.assert_array_equal(flat["reset_forward"], -1)  # no curriculum: its neutral value
 
 
 def test_nonfinite_actions_are_counted(trained):
