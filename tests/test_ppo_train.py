@@ -10,7 +10,7 @@ import numpy as np
 import ppo_programs as prog
 import pytest
 
-from winjax.ppo import HParams, PPOConfig, make_ppo, make_train, stack_hparams
+from winjax.ppo import HParams, PPOConfig, make_ppo, make_train, records, stack_hparams
 from winjax.ppo import probes as P
 
 PROBES = (P.ActionRewardProbe(target=0.5), P.DelayedActionProbe(target=-0.5))
@@ -89,7 +89,7 @@ def test_tanh_policy_learns_action_probes(trained):
 
 def test_kl_stop_ends_updates_early(trained):
     m = trained.metrics
-    stopped, steps = np.asarray(m.kl_stopped), np.asarray(m.sgd_steps)
+    stopped, steps = np.asarray(m["ppo/kl_stopped"]), np.asarray(m["ppo/sgd_steps"])
     full = CONFIG.num_epochs * CONFIG.num_minibatches
     assert stopped.any(), "target_kl never triggered: the test would not exercise the stop"
     assert np.all(steps[stopped] < full) and np.all(steps[~stopped] == full)
@@ -107,9 +107,27 @@ def test_chunked_run_equals_scanned_run(trained, chunked):
         np.testing.assert_array_equal(x, y)
 
 
+# The run files' columns of the update metrics (what the driver, the benchmark and their readers use).
+ROW_COLUMNS = """update_idx episodes episode_return episode_length reward_mean policy_loss value_loss entropy
+approx_kl clip_frac grad_norm explained_variance policy_std sgd_steps kl_stopped demo_active demo_rows
+demo_ratio demo_clip_frac demo_abs_adv demo_abs_adv_raw demo_adv_mean demo_adv_raw_mean
+demo_log_ratio_mean demo_log_ratio_std demo_ratio_q10 demo_ratio_q50 demo_ratio_q90 demo_clip_frac_start
+demo_grad_share dapg_loss sil_loss dapg_weight sil_rows reset_starts reset_ended reset_successes reset_back
+reset_frontier_rate reset_forward reset_probability nonfinite_rows nonfinite_grads env_nonfinite_resets
+nonfinite_actions""".split()
+
+
+def test_namespaced_metrics_keep_the_run_files_columns(trained):
+    assert all("/" in name for name in trained.metrics)
+    flat = vars(records.flat_metrics(trained.metrics))
+    assert sorted(flat) == sorted(ROW_COLUMNS)
+    np.testing.assert_array_equal(flat["reset_back"], trained.metrics["reset/frontier"])
+    np.testing.assert_array_equal(flat["reset_forward"], -1)  # no curriculum: its neutral value
+
+
 def test_nonfinite_actions_are_counted(trained):
     """A normal run emits none; a policy whose log std went NaN emits NaN for every action of its lane."""
-    assert np.all(np.asarray(trained.metrics.nonfinite_actions) == 0)
+    assert np.all(np.asarray(trained.metrics["health/nonfinite_actions"]) == 0)
     index, keys, hps = _lanes()
     carry = _init_program()(index, keys, hps)
 
@@ -120,7 +138,7 @@ def test_nonfinite_actions_are_counted(trained):
     params = params.replace(policy=jax.tree_util.tree_map_with_path(poison, params.policy))
     carry = carry.replace(learner=carry.learner.replace(params=params))
     _, metrics = _chunk_program()(index, carry, hps)
-    counts = np.asarray(metrics.nonfinite_actions)
+    counts = np.asarray(metrics["health/nonfinite_actions"])
     assert np.all(counts[0] == 0) and np.all(counts[1] == CONFIG.batch_size), counts
 
 
@@ -128,7 +146,7 @@ def test_vmapped_train_shapes_without_compiling():
     train = make_train(prog.bank(0), prog.CONFIG)
     keys = jax.random.split(jax.random.key(0), 3)
     out = jax.eval_shape(jax.vmap(train), keys, stack_hparams([prog.HP] * 3))
-    assert out.metrics.episode_return.shape == (3, prog.CONFIG.num_updates)
+    assert out.metrics["train/episode_return"].shape == (3, prog.CONFIG.num_updates)
     assert out.carry.env_state.obs.shape == (3, prog.CONFIG.num_envs, prog.bank().observation_size)
     assert out.learner.update_idx.shape == (3,)
     assert out.learner.params.policy["params"]["log_std"].dtype == jnp.float32
