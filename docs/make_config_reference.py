@@ -93,7 +93,7 @@ def reference() -> str:
     sys.path.insert(0, os.path.dirname(HERE))
     from winjax.env.config import EnvConfig
     from winjax.ppo.config import HParams, PPOConfig
-    from winjax.ppo.presets import RunConfig
+    from winjax.ppo.run_config import RunConfig
     from winjax.scene.config import SceneConfig
 
     def fields(cls):
@@ -142,7 +142,7 @@ def reference() -> str:
             "Defaults are `HParams.create`'s.",
         ),
         (
-            "`RunConfig` (`run.`): the driver (`winjax train`)",
+            "`RunConfig` (`run.`): evaluation, stopping and budget (`winjax train`, `winjax.train`)",
             fields(RunConfig),
             _attributes(RunConfig.__doc__),
             first_paragraph(RunConfig),

@@ -13,11 +13,9 @@ import shutil
 import signal
 import tempfile
 
-import jax
-
 from winjax.ppo import HParams, PPOConfig
 from winjax.ppo import probes as P
-from winjax.ppo.driver import Budget, train
+from winjax.ppo.driver import RunConfig, train
 
 ENV = P.ObsActionProbe(scale=0.5)
 CONFIG = PPOConfig(
@@ -31,8 +29,9 @@ CONFIG = PPOConfig(
 )
 HP = HParams.create(policy_lr=3e-3, value_lr=1e-2, gamma=0.8)
 SEEDS = 2
-__all__ = ["Budget", "train"]
-KW = dict(key=jax.random.key(7), seeds=SEEDS, eval_every=4, eval_episodes=4, eval_steps=3, progress=False)
+__all__ = ["train"]
+RUN = RunConfig(seed=7, seeds=SEEDS, eval_every=4, eval_episodes=4, eval_steps=3)
+KW = dict(progress=False)
 
 
 @functools.cache
@@ -42,8 +41,8 @@ def base_dir() -> str:
     return path
 
 
-def run(name: str, **kw):
-    return train(ENV, CONFIG, HP, out_dir=f"{base_dir()}/{name}", **{**KW, **kw})
+def run(name: str, run: RunConfig = RUN, **kw):
+    return train(ENV, CONFIG, HP, run, out_dir=f"{base_dir()}/{name}", **{**KW, **kw})
 
 
 @functools.cache
@@ -60,7 +59,7 @@ def _ctrl_c_after_first_chunk(info):
 @functools.cache
 def interrupted():
     """Ctrl-C during the second chunk's bookkeeping: the run saves and stops after 4 updates."""
-    return run("broken", on_chunk=_ctrl_c_after_first_chunk)
+    return run("broken", callbacks=[_ctrl_c_after_first_chunk])
 
 
 @functools.cache

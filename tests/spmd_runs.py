@@ -44,7 +44,7 @@ TWO_DEVICES = PRELUDE + textwrap.dedent(
     assert jax.device_count() == 2, jax.devices()
     out = {}
     for split in ("env", "seed"):
-        r = runs.train(runs.ENV, runs.CONFIG, runs.HP, devices=jax.devices(), split=split, **runs.KW)
+        r = runs.train(runs.ENV, runs.CONFIG, runs.HP, runs.RUN, devices=jax.devices(), split=split, **runs.KW)
         out[split] = {
             "history": r.history,
             "env_devices": len(r.carry.env_state.obs.sharding.device_set),
@@ -57,7 +57,7 @@ TWO_DEVICES = PRELUDE + textwrap.dedent(
     out["refused"] = []
     for config, split, seeds in ((odd, "env", runs.SEEDS), (runs.CONFIG, "seed", 3)):
         try:
-            runs.train(runs.ENV, config, runs.HP, devices=jax.devices(), split=split, **dict(runs.KW, seeds=seeds))
+            runs.train(runs.ENV, config, runs.HP, runs.RUN.replace(seeds=seeds), devices=jax.devices(), split=split, **runs.KW)
         except ValueError as e:
             out["refused"].append(str(e))
     print("RESULT" + json.dumps(out))
@@ -71,10 +71,9 @@ TWO_PROCESSES = PRELUDE + textwrap.dedent(
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=2, process_id=pid)
     assert jax.process_count() == 2 and jax.local_device_count() == 1 and jax.device_count() == 2
     import driver_runs as runs
-    from winjax.ppo.driver import Budget
 
-    first = runs.train(runs.ENV, runs.CONFIG, runs.HP, out_dir=out_dir, budget=Budget(updates=8), **runs.KW)
-    r = runs.train(runs.ENV, runs.CONFIG, runs.HP, out_dir=out_dir, resume=True, **runs.KW)
+    first = runs.train(runs.ENV, runs.CONFIG, runs.HP, runs.RUN.replace(budget_updates=8), out_dir=out_dir, **runs.KW)
+    r = runs.train(runs.ENV, runs.CONFIG, runs.HP, runs.RUN, out_dir=out_dir, resume=True, **runs.KW)
     obs = r.carry.env_state.obs
     out = {
         "process": jax.process_index(),

@@ -44,14 +44,14 @@ def test_tiny_run_on_two_host_devices_writes_rows(tmp_path):
 
 def test_efficiency_and_time_to_threshold():
     from winjax.bench import scaling as m
-    from winjax.ppo.driver import StopCriteria
+    from winjax.ppo.run_config import RunConfig
 
     timing = [{"update": u, "chunk_s": 1.0, "eval_s": 0.5} for u in (10, 20, 30, 40)]
     evals = [
         {"update": u, "success_rate": s, "episode_return": 0.0}
         for u, s in zip((10, 20, 30, 40), (0.5, 0.95, 0.99, 1.0), strict=True)
     ]
-    c = m._clocks({"timing": timing, "evals": evals}, StopCriteria(success_rate=0.9, patience=2))
+    c = m._clocks({"timing": timing, "evals": evals}, RunConfig(success_threshold=0.9, patience=2))
     assert c == {
         "threshold_update": 30,
         "time_to_threshold_s": 4.5,

@@ -50,7 +50,7 @@ def test_a_save_killed_midway_leaves_the_previous_checkpoint():
     # A process killed mid-write leaves orbax's temporary directory behind: it is never read as a step.
     os.makedirs(os.path.join(directory, "20.orbax-checkpoint-tmp-1234", "learner"))
     assert ckpt.load_checkpoint(out).step == 12
-    resumed = runs.run("crash", resume=True, budget=runs.Budget(updates=12))
+    resumed = runs.run("crash", resume=True, run=runs.RUN.replace(budget_updates=12))
     assert resumed.updates == 12 and resumed.history == r.history
 
 
@@ -110,7 +110,7 @@ def test_a_checkpoint_of_format_1_still_loads_and_resumes(monkeypatch):
         assert store.restore_meta()["format"] == 1
     obs = jnp.array([[-1.0], [1.0]])
     np.testing.assert_array_equal(ckpt.load_policy(out, 1)(obs), r.policy(1)(obs))
-    resumed = runs.run("format1", resume=True, budget=runs.Budget(updates=12))
+    resumed = runs.run("format1", resume=True, run=runs.RUN.replace(budget_updates=12))
     assert resumed.updates == 12 and resumed.history == r.history
     meta["format"] = 7
     with ckpt.CheckpointStore(directory) as store:

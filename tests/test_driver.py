@@ -5,7 +5,6 @@ import csv
 import functools
 import json
 import os
-import types
 
 import driver_runs as runs
 import jax
@@ -13,7 +12,7 @@ import numpy as np
 import pytest
 
 from winjax.ppo import records
-from winjax.ppo.driver import Budget, StopCriteria, nonfinite_warnings
+from winjax.ppo.driver import RunConfig, nonfinite_warnings
 
 
 def _leaves(tree):
@@ -48,10 +47,13 @@ def test_straight_run_records_every_update_and_eval():
 
 
 def test_nonfinite_values_are_warned_about_per_chunk():
-    zeros = np.zeros((runs.SEEDS, 4), np.int32)
-    clean = types.SimpleNamespace(nonfinite_rows=zeros, nonfinite_actions=zeros)
+    clean = [
+        {"update": u, "seed": s, "nonfinite_rows": 0, "nonfinite_actions": 0}
+        for u in range(4, 8)
+        for s in (0, 1)
+    ]
     assert nonfinite_warnings(clean, 4, 7) == []
-    bad = types.SimpleNamespace(nonfinite_rows=zeros, nonfinite_actions=zeros + np.array([[0, 0, 3, 1]]))
+    bad = [dict(r, nonfinite_actions=(0, 0, 3, 1)[r["update"] - 4]) for r in clean]
     (line,) = nonfinite_warnings(bad, 4, 7)
     assert line.startswith("winjax: warning: updates 4-7: the policy gave 8 non-finite actions"), line
 
@@ -71,10 +73,10 @@ def test_ctrl_c_saves_and_resume_is_exact():
 def test_existing_checkpoint_needs_resume_and_the_same_settings():
     out = runs.straight().out_dir
     with pytest.raises(ValueError, match="already holds a checkpoint"):
-        runs.train(runs.ENV, runs.CONFIG, runs.HP, out_dir=out, **runs.KW)
+        runs.train(runs.ENV, runs.CONFIG, runs.HP, runs.RUN, out_dir=out, **runs.KW)
     with pytest.raises(ValueError, match="other settings.*policy_lr"):
         hp = runs.HP.replace(policy_lr=runs.HP.policy_lr * 2)
-        runs.train(runs.ENV, runs.CONFIG, hp, out_dir=out, resume=True, **runs.KW)
+        runs.train(runs.ENV, runs.CONFIG, hp, runs.RUN, out_dir=out, resume=True, **runs.KW)
 
 
 def test_resume_of_a_finished_run_stops_at_once_and_budget_extends_it():
@@ -85,12 +87,12 @@ def test_resume_of_a_finished_run_stops_at_once_and_budget_extends_it():
 
 def test_threshold_stops_after_patience_consecutive_evals():
     # Every eval return of this probe is above -10: the criterion holds at once, so two chunks run.
-    stop = StopCriteria(success_rate=None, eval_return=-10.0, patience=2)
-    r = runs.train(runs.ENV, runs.CONFIG, runs.HP, stop=stop, budget=Budget(updates=40), **runs.KW)
+    run = runs.RUN.replace(success_threshold=None, return_threshold=-10.0, patience=2, budget_updates=40)
+    r = runs.train(runs.ENV, runs.CONFIG, runs.HP, run, **runs.KW)
     assert r.stop_reason == "threshold" and r.updates == 8 and r.out_dir is None
     assert r.history["updates"] == runs.straight().history["updates"][: 8 * runs.SEEDS]
-    assert StopCriteria(success_rate=0.5).met([{"success_rate": 0.6}, {"success_rate": 0.5}])
-    assert not StopCriteria(success_rate=0.5).met([{"success_rate": 0.6}, {"success_rate": None}])
+    assert RunConfig(success_threshold=0.5).met([{"success_rate": 0.6}, {"success_rate": 0.5}])
+    assert not RunConfig(success_threshold=0.5).met([{"success_rate": 0.6}, {"success_rate": None}])
 
 
 def test_eval_reads_the_window_task_flags():

@@ -4,12 +4,12 @@ The notebook API::
 
     import jax, winjax
     env = winjax.make_env(winjax.EnvConfig(backend="c"))
-    result = winjax.train(env, winjax.PPOConfig(), winjax.HParams.create(), key=jax.random.key(0))
+    result = winjax.train(env, winjax.PPOConfig(), winjax.HParams.create(), winjax.RunConfig(seed=0))
     policy = winjax.load_policy("out/train-quick")
 
 and with demonstrations (checked and validated, then preprocessed as the paper does)::
 
-    p = winjax.preset("quick")
+    p = winjax.get_config("quick")
     env = winjax.make_env(p.env)
     demos = winjax.load_demos("demos", env, p.ppo, p.hp)
 
@@ -36,8 +36,8 @@ _EXPORTS = {
     "load_demos": "winjax.demos.loading",
     "train": "winjax.ppo.driver",
     "RunResult": "winjax.ppo.driver",
-    "StopCriteria": "winjax.ppo.driver",
-    "Budget": "winjax.ppo.driver",
+    "RunConfig": "winjax.ppo.run_config",
+    "Callback": "winjax.ppo.callbacks",
     "evaluate": "winjax.ppo.evaluation",
     "evaluate_seeds": "winjax.ppo.evaluation",
     "EvalMetrics": "winjax.ppo.evaluation",
@@ -45,6 +45,7 @@ _EXPORTS = {
     "load_policy": "winjax.ppo.checkpoint",
     "Checkpoint": "winjax.ppo.checkpoint",
     "preset": "winjax.ppo.presets",
+    "get_config": "winjax.configs",
     "apply_overrides": "winjax.ppo.presets",
 }
 

@@ -150,7 +150,7 @@ def cmd_train(args) -> int:
     import jax
 
     from winjax.env import make_env
-    from winjax.ppo.driver import Budget, StopCriteria, train
+    from winjax.ppo.driver import train
     from winjax.ppo.presets import describe
     from winjax.runtime import enable_compilation_cache
 
@@ -173,27 +173,7 @@ def cmd_train(args) -> int:
     print(
         f"winjax: {describe(p)}, {mode}, {r.seeds} seed(s), backend {env.backend} -> {out}", file=sys.stderr
     )
-    result = train(
-        env,
-        p.ppo,
-        p.hp,
-        demos,
-        key=jax.random.key(r.seed),
-        seeds=r.seeds,
-        out_dir=out,
-        eval_every=r.eval_every,
-        eval_episodes=r.eval_episodes,
-        eval_steps=r.eval_steps,
-        stop=StopCriteria(success_rate=r.success_threshold, patience=r.patience),
-        budget=Budget(
-            updates=r.budget_updates,
-            env_steps=r.budget_env_steps,
-            seconds=None if r.budget_minutes is None else 60.0 * r.budget_minutes,
-        ),
-        resume=args.resume,
-        progress=not args.no_progress,
-        checkpoint_every=r.checkpoint_every,
-    )
+    result = train(env, p.ppo, p.hp, r, demos, out_dir=out, resume=args.resume, progress=not args.no_progress)
     _print_summary(result)
     return 0 if result.stop_reason != "interrupted" else 130
 

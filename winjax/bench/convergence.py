@@ -25,6 +25,7 @@ from winjax import peers
 from winjax.bench import provenance, stats
 from winjax.env.config import EnvConfig
 from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.run_config import RunConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,6 +142,21 @@ class ConvergencePreset:
     @property
     def agents(self) -> int:
         return self.seeds * len(self.settings())
+
+    def run_config(self, seed: int, agents: int) -> RunConfig:
+        """The driver's `RunConfig` for one group of ``agents`` agents from base seed ``seed``."""
+        c = self.criteria
+        return RunConfig(
+            seed=seed,
+            seeds=agents,
+            eval_every=c.eval_every,
+            eval_episodes=c.eval_episodes,
+            eval_steps=c.eval_steps,
+            success_threshold=c.success_rate,
+            patience=c.patience,
+            budget_updates=self.budget_updates,
+            budget_minutes=self.budget_minutes,
+        )
 
 
 def _shaped_quick_env(**overrides) -> EnvConfig:
@@ -458,31 +474,20 @@ def run_group(
     env, p: ConvergencePreset, hps: list[HParams], demos, seed: int, progress: bool, programs=None, log=print
 ) -> dict:
     """One compiled program over ``len(hps)`` agents; returns their eval curves and the clock."""
-    import jax
-
     from winjax.ppo.config import stack_hparams
-    from winjax.ppo.driver import Budget, StopCriteria, train
+    from winjax.ppo.driver import train
 
-    c = p.criteria
     t0 = time.perf_counter()
     result = train(
         env,
         p.ppo,
         stack_hparams(hps),
+        p.run_config(seed, len(hps)),
         demos,
-        key=jax.random.key(seed),
-        seeds=len(hps),
-        eval_every=c.eval_every,
-        eval_episodes=c.eval_episodes,
-        eval_steps=c.eval_steps,
-        stop=StopCriteria(success_rate=c.success_rate, patience=c.patience),
-        budget=Budget(
-            updates=p.budget_updates, seconds=None if p.budget_minutes is None else 60 * p.budget_minutes
-        ),
+        () if progress else (lambda info: log(_chunk_line(info, p)),),
         progress=progress,
         tensorboard=False,
         programs=programs,
-        on_chunk=None if progress else lambda info: log(_chunk_line(info, p)),
     )
     total_s = time.perf_counter() - t0
     curves = eval_curves(result.evals, len(hps))

@@ -108,7 +108,7 @@ def _clocks(history: dict, stop) -> dict:
 
 def run_row(p, mode: str, k: int, total_seeds: int, budget_minutes: float | None) -> dict:
     from winjax.env import make_env
-    from winjax.ppo.driver import Budget, StopCriteria, train
+    from winjax.ppo.driver import train
 
     num_envs = p.ppo.num_envs * (k if mode == "weak" else 1)
     seeds = total_seeds if mode == "seeds" else p.run.seeds
@@ -116,26 +116,17 @@ def run_row(p, mode: str, k: int, total_seeds: int, budget_minutes: float | None
     config = dataclasses.replace(config, demo_slot=min(config.demo_slot, config.batch_size))
     # Warp sizes contacts for all worlds of a call (EnvConfig.warp_naconmax): every seed's envs.
     env = make_env(warp_sized_for(p.env, seeds * max(num_envs, p.run.eval_episodes)))
-    stop = StopCriteria(success_rate=p.run.success_threshold, patience=p.run.patience)
-    minutes = budget_minutes if budget_minutes is not None else p.run.budget_minutes
+    run = p.run.replace(seeds=seeds)
+    if budget_minutes is not None:
+        run = run.replace(budget_minutes=budget_minutes)
     t0 = time.perf_counter()
     r = train(
         env,
         config,
         p.hp,
-        key=jax.random.key(p.run.seed),
-        seeds=seeds,
+        run,
         devices=jax.devices()[:k],
         split="seed" if mode == "seeds" else "env",
-        eval_every=p.run.eval_every,
-        eval_episodes=p.run.eval_episodes,
-        eval_steps=p.run.eval_steps,
-        stop=stop,
-        budget=Budget(
-            updates=p.run.budget_updates,
-            env_steps=p.run.budget_env_steps,
-            seconds=None if minutes is None else 60.0 * minutes,
-        ),
         progress=False,
         tensorboard=False,
     )
@@ -161,7 +152,7 @@ def run_row(p, mode: str, k: int, total_seeds: int, budget_minutes: float | None
         "eval_s": sum(t["eval_s"] for t in timing),
         "wall_s": r.wall_s,
         "total_s_with_compile": total_s,
-        **_clocks(r.history, stop),
+        **_clocks(r.history, run),
         "final_success_rate": _mean(evals, "success_rate"),
         "final_return": _mean(evals, "episode_return"),
     }

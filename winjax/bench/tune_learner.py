@@ -68,17 +68,18 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from winjax.bench.convergence import Criteria, eval_curves, warp_sized_for, write_json
+    from winjax.bench.convergence import eval_curves, warp_sized_for, write_json
     from winjax.bench.provenance import device_name, stamp
     from winjax.bench.stats import first_sustained
     from winjax.env import make_env
     from winjax.env.config import EnvConfig
     from winjax.ppo import driver
     from winjax.ppo.config import HParams, PPOConfig
+    from winjax.ppo.run_config import RunConfig
 
     grid = list(itertools.product(args.lr, args.gamma, args.log_std, args.ent_coef))
     lanes = [g for g in grid for _ in range(args.seeds)]
-    crit = Criteria(patience=2)
+    run = RunConfig(seeds=len(lanes), eval_every=10, eval_episodes=32, patience=2)
     env_cfg = EnvConfig.shaped(
         backend=args.backend,
         mjx_impl=args.impl,
@@ -94,7 +95,7 @@ def main(argv=None) -> int:
             if v is not None
         },
     )
-    env = make_env(warp_sized_for(env_cfg, len(lanes) * max(args.envs, crit.eval_episodes)))
+    env = make_env(warp_sized_for(env_cfg, len(lanes) * max(args.envs, run.eval_episodes)))
     ppo = PPOConfig(
         num_envs=args.envs,
         unroll_length=args.unroll,
@@ -116,31 +117,20 @@ def main(argv=None) -> int:
         clock.append(time.perf_counter() - t0)
         succ = np.array([r["success_rate"] for r in info.evals])
         print(
-            f"update {info.updates}: success mean {succ.mean():.2f}, {int(np.sum(succ >= crit.success_rate))}"
-            f"/{len(succ)} lanes >= {crit.success_rate:g}, {info.steps_per_s:,.0f} env steps/s, {clock[-1]:.0f}s",
+            f"update {info.updates}: success mean {succ.mean():.2f}, {int(np.sum(succ >= run.success_threshold))}"
+            f"/{len(succ)} lanes >= {run.success_threshold:g}, {info.steps_per_s:,.0f} env steps/s, {clock[-1]:.0f}s",
             file=sys.stderr,
             flush=True,
         )
 
-    res = driver.train(
-        env,
-        ppo,
-        hp,
-        key=jax.random.key(0),
-        seeds=len(lanes),
-        eval_every=crit.eval_every,
-        eval_episodes=crit.eval_episodes,
-        stop=driver.StopCriteria(success_rate=crit.success_rate, patience=crit.patience),
-        progress=False,
-        on_chunk=on_chunk,
-    )
+    res = driver.train(env, ppo, hp, run, callbacks=[on_chunk], progress=False)
     curves = eval_curves(res.evals, len(lanes))
-    approach = final_approach(env, res, args.max_steps, crit.eval_episodes)
+    approach = final_approach(env, res, args.max_steps, run.eval_episodes)
     updates, per_lane = curves["update"].tolist(), curves["success_rate"]
     rows = []
     for i, (lr, g, s, e) in enumerate(grid):
         lane_ids = list(range(i * args.seeds, (i + 1) * args.seeds))
-        hits = [first_sustained(per_lane[j], crit.success_rate, crit.patience) for j in lane_ids]
+        hits = [first_sustained(per_lane[j], run.success_threshold, run.patience) for j in lane_ids]
         reached = [updates[h] for h in hits if h is not None]
         times = [updates[h] if h is not None else args.updates for h in hits]
         rows.append(
@@ -193,8 +183,8 @@ def main(argv=None) -> int:
             compile_s=res.compile_s,
             wall_s=clock[-1] if clock else None,
             settings=rows,
-            criterion=f"success >= {crit.success_rate:g} on {crit.eval_episodes} fixed starts for "
-            f"{crit.patience} consecutive evals (every {crit.eval_every} updates)",
+            criterion=f"success >= {run.success_threshold:g} on {run.eval_episodes} fixed starts for "
+            f"{run.patience} consecutive evals (every {run.eval_every} updates)",
         ),
     )
     print(f"wrote {os.path.abspath(args.out)}")

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import os
 import sys
 import time
@@ -31,12 +30,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from winjax import interrupts
-from winjax.checks import COUNT, Rule, check
+from winjax.checks import COUNT, check
 from winjax.ppo import checkpoint as ckpt
 from winjax.ppo import records
+from winjax.ppo.callbacks import (
+    Callback,
+    ChunkInfo,
+    ProgressBar,
+    RecordFiles,
+    Start,
+    StopOnInterrupt,
+    as_callbacks,
+    nonfinite_warnings,
+)
 from winjax.ppo.config import HParams, PPOConfig, check_hparams, stack_hparams
 from winjax.ppo.demo import DemoSet
 from winjax.ppo.evaluation import EvalMetrics, evaluate_seeds
+from winjax.ppo.run_config import RunConfig
 from winjax.ppo.sharding import (
     ENV_AXIS,
     SEED_AXIS,
@@ -49,63 +59,38 @@ from winjax.ppo.sharding import (
     replicated,
     to_host,
 )
-from winjax.ppo.train import PPO, Carry, LearnerState, UpdateMetrics, make_ppo
+from winjax.ppo.train import PPO, Carry, LearnerState, make_ppo
+
+__all__ = [
+    "Callback",
+    "ChunkInfo",
+    "LoopState",
+    "ProgramCache",
+    "RunConfig",
+    "RunResult",
+    "nonfinite_warnings",
+    "seed_hparams",
+    "train",
+]
 
 
 @dataclasses.dataclass(frozen=True)
-class StopCriteria:
-    """When a run has learned enough.
+class LoopState:
+    """The loop's counters, saved in every checkpoint (as ``meta["driver"]``) and restored on resume.
 
     Attributes:
-        success_rate: stop once every seed's eval success rate is at least this (None: never) ...
-        patience: ... for this many consecutive evals.
-        eval_return: alternatively (envs without task flags), every seed's eval return at least this.
+        updates: updates done.
+        chunks: chunks done.
+        streak: consecutive evals that met the stopping threshold.
+        elapsed_s: seconds of training and eval, summed over resumed runs.
+        stop_reason: why the loop stopped (None while it runs).
     """
 
-    success_rate: float | None = 0.9
-    patience: int = 3
-    eval_return: float | None = None
-
-    def __post_init__(self):
-        if self.patience < 1:
-            raise ValueError(f"StopCriteria.patience must be >= 1, got {self.patience}")
-
-    def met(self, evals: Sequence[dict]) -> bool:
-        """Whether one eval (its rows, one per seed) meets the criteria."""
-        checks = []
-        if self.success_rate is not None:
-            checks.append(all((r["success_rate"] or 0.0) >= self.success_rate for r in evals))
-        if self.eval_return is not None:
-            checks.append(all((r["episode_return"] or -math.inf) >= self.eval_return for r in evals))
-        return bool(checks) and any(checks)
-
-
-@dataclasses.dataclass(frozen=True)
-class Budget:
-    """The most a run may spend (each limit optional; the run stops at the first one reached).
-
-    Attributes:
-        updates: total updates (None: ``PPOConfig.num_updates``).
-        env_steps: total env steps per seed.
-        seconds: wall-clock seconds of training and evaluation, summed over resumed runs.
-    """
-
-    updates: int | None = None
-    env_steps: int | None = None
-    seconds: float | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class ChunkInfo:
-    """What an ``on_chunk`` callback sees after each chunk (host values)."""
-
-    updates: int
-    env_steps: int
-    evals: list[dict]
-    steps_per_s: float
-    chunk_s: float = math.nan  # this chunk's training seconds
-    eval_s: float = math.nan  # its eval's seconds
-    compile_s: float = math.nan  # compiling so far (chunk and eval programs)
+    updates: int = 0
+    chunks: int = 0
+    streak: int = 0
+    elapsed_s: float = 0.0
+    stop_reason: str | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -202,59 +187,42 @@ def _eval_steps_default(env) -> int:
     return int(getattr(cfg, "max_steps", 100))
 
 
-def _mean_row(rows: Sequence[dict], key: str) -> float:
-    vals = [r[key] for r in rows if r.get(key) is not None]
-    return float(np.mean(vals)) if vals else float("nan")
-
-
 def train(
     env,
     config: PPOConfig,
     hparams: HParams,
+    run: RunConfig | None = None,
     demos: DemoSet | None = None,
+    callbacks: Sequence[Callback | Callable[[ChunkInfo], None]] = (),
     *,
-    key: jax.Array,
-    seeds: int = 1,
     out_dir: str | None = None,
-    eval_every: int = 10,
-    eval_episodes: int = 16,
-    eval_steps: int | None = None,
-    stop: StopCriteria | None = None,
-    budget: Budget | None = None,
     resume: bool = False,
     progress: bool = True,
     devices: Sequence[jax.Device] | None = None,
     split: str = "env",
-    checkpoint_every: int = 1,
     max_to_keep: int = 2,
     tensorboard: bool = True,
-    on_chunk: Callable[[ChunkInfo], None] | None = None,
     programs: ProgramCache | None = None,
 ) -> RunResult:
-    """Trains ``S`` seeds of PPO in chunks of ``eval_every`` updates, evaluating between chunks.
+    """Trains ``run.seeds`` seeds of PPO in chunks of ``run.eval_every`` updates, evaluating between chunks.
 
     Args:
         env: satisfies `winjax.types.Env` (single-env functions).
         config: static PPO configuration.
         hparams: `HParams`, scalar (shared by all seeds) or stacked ``[S]``.
+        run: evaluation, stopping and budget (`RunConfig`; default ``RunConfig()``). Seed ``s`` trains
+            from ``split(key_init, S)[s]`` of ``jax.random.key(run.seed)``.
         demos: optional `DemoSet` for mode M2.
-        key: the run's PRNG key (seed ``s`` trains from ``split(key_init, S)[s]``).
-        seeds: S, seeds trained side by side in one program (``jax.vmap``).
+        callbacks: `winjax.ppo.callbacks.Callback` objects, or functions of each chunk's `ChunkInfo`,
+            called after the driver's own (progress bar, record files).
         out_dir: directory for CSV/JSON/TensorBoard records, the plot and the checkpoints (None: none).
-        eval_every: K, updates per chunk; an eval follows every chunk.
-        eval_episodes: eval start states (fixed for the run).
-        eval_steps: eval horizon in control steps (default: the env's ``max_steps``).
-        stop: success threshold (default `StopCriteria()`).
-        budget: limits (default: ``config.num_updates`` updates).
         resume: continue from ``out_dir``'s latest checkpoint (a fresh start if it has none).
         progress: show a tqdm bar.
         devices: devices for the mesh (default: all, of every process).
         split: what the mesh splits: ``"env"`` (each seed's envs, gradients all-reduced) or ``"seed"``
             (whole seeds per device, no communication inside a chunk; ``seeds`` must divide).
-        checkpoint_every: chunks between checkpoints (the last chunk is always saved).
         max_to_keep: checkpoints kept.
         tensorboard: write TensorBoard events when ``tensorboardX`` is importable.
-        on_chunk: called after each chunk's eval with a `ChunkInfo`.
         programs: a `ProgramCache` to reuse compiled programs across calls (see there).
 
     Returns:
@@ -265,36 +233,36 @@ def train(
             written with other settings, the envs (seeds) do not split over the devices, or in a
             multi-process run the devices do not span every process.
     """
-    stop = StopCriteria() if stop is None else stop
-    budget = Budget() if budget is None else budget
-    for name, value in (
-        ("seeds", seeds),
-        ("eval_every", eval_every),
-        ("eval_episodes", eval_episodes),
-        ("checkpoint_every", checkpoint_every),
-        ("max_to_keep", max_to_keep),
-    ):
-        check(f"train: {name}", value, COUNT)
-    check("train: eval_steps", eval_steps, Rule(integer=True, low=1, optional=True))
+    run = RunConfig() if run is None else run
+    if not isinstance(run, RunConfig):
+        raise TypeError(f"train: run must be a RunConfig, got {type(run).__name__}")
+    check("train: max_to_keep", max_to_keep, COUNT)
     if split not in ("env", "seed"):
         raise ValueError(f"train: split must be 'env' or 'seed', got {split!r}")
     check_hparams(hparams)
-    eval_steps = _eval_steps_default(env) if eval_steps is None else int(eval_steps)
-    max_updates = config.num_updates if budget.updates is None else int(budget.updates)
-    if budget.env_steps is not None:
-        max_updates = min(max_updates, math.ceil(budget.env_steps / config.env_steps_per_update))
-    hp = seed_hparams(hparams, seeds)
+    eval_every, eval_episodes = run.eval_every, run.eval_episodes
+    eval_steps = _eval_steps_default(env) if run.eval_steps is None else int(run.eval_steps)
+    max_updates = run.max_updates(config.num_updates, config.env_steps_per_update)
+    budget_s = run.budget_seconds
+    hp = seed_hparams(hparams, run.seeds)
     n_seeds = int(np.shape(hp.policy_lr)[0])
     if demos is not None:
         _check_demo_index(hp, demos)
 
-    store = files = bar = None
+    store = None
     history = {"updates": [], "evals": [], "timing": []}
-    driver = {"updates": 0, "chunks": 0, "streak": 0, "elapsed_s": 0.0, "stop_reason": None}
+    state = LoopState()
     compile_s = loop_s = 0.0
-    # From here on a Ctrl-C stops the run at the next safe point: a setup is finished (nothing is
-    # compiled after it), a chunk is finished and saved.
-    interrupt = interrupts.InterruptFlag().__enter__()
+    meta_static: dict = {}
+
+    def record() -> dict:
+        """The run's record: configs, loop state and history (the checkpoint's meta and metrics.json)."""
+        return dict(meta_static, driver=dataclasses.asdict(state), history=history)
+
+    # The Ctrl-C stop comes first: from here on a Ctrl-C stops the run at the next safe point (a setup
+    # is finished and nothing is compiled after it, a chunk is finished and saved).
+    hooks = [StopOnInterrupt()]
+    hooks[0].setup()
     try:
         interrupts.point("setup")
         signature = (
@@ -322,7 +290,7 @@ def train(
         primary = is_primary()
         rep = replicated(mesh)
 
-        key_init, key_eval = jax.random.split(key)
+        key_init, key_eval = jax.random.split(jax.random.key(run.seed))
         seed_keys = jax.random.split(key_init, n_seeds)
         init_fn = jax.vmap(ppo.init)
         abstract = jax.eval_shape(init_fn, seed_keys, hp)
@@ -360,10 +328,10 @@ def train(
             abstract_eval = jax.eval_shape(lambda k: jax.random.split(k, eval_episodes), key_eval)
             saved = store.restore_meta(latest)
             _check_same_run(saved, meta_static, out_dir)
-            state = store.restore(abstract, abstract_eval, shardings, latest)
-            carry, eval_keys = state.carry, state.eval_keys
-            history = state.meta["history"]
-            driver = state.meta["driver"]
+            restored = store.restore(abstract, abstract_eval, shardings, latest)
+            carry, eval_keys = restored.carry, restored.eval_keys
+            history = restored.meta["history"]
+            state = LoopState(**restored.meta["driver"])
         else:
             if resume and out_dir is not None and primary:
                 print(f"winjax: no checkpoint in {out_dir} yet: starting a fresh run", file=sys.stderr)
@@ -425,58 +393,62 @@ def train(
         eval_key_data = (
             None if store is None else np.asarray(to_host(jax.random.key_data(eval_keys))).tolist()
         )
-        if out_dir is not None and primary:
-            files = records.RunFiles(out_dir, history, tensorboard=tensorboard)
-        bar = _progress_bar(progress and primary, max_updates, driver["updates"])
+        if primary:  # only process 0 shows progress and writes records
+            hooks.append(ProgressBar(progress))
+            if out_dir is not None:
+                hooks.append(RecordFiles(out_dir, tensorboard=tensorboard))
+        hooks += as_callbacks(callbacks)
+        for cb in hooks[1:]:
+            cb.start(Start(max_updates, state.updates, history, out_dir))
         per_update = config.env_steps_per_update
         saved_at = latest
-        bad_actions = sum(r.get("nonfinite_actions") or 0 for r in history["updates"])
 
         def save():
             """Saves the carry unless this update is saved already (or none was trained)."""
             nonlocal saved_at
-            if store is not None and saved_at != driver["updates"] and driver["updates"] > 0:
+            if store is not None and saved_at != state.updates and state.updates > 0:
                 interrupts.point("checkpoint")
-                meta = dict(meta_static, driver=driver, history=history, eval_keys=eval_key_data)
-                store.save(driver["updates"], carry, eval_keys, meta)
-                saved_at = driver["updates"]
-                if files is not None:
-                    files.json(dict(meta_static, driver=driver, history=history))
+                store.save(state.updates, carry, eval_keys, dict(record(), eval_keys=eval_key_data))
+                saved_at = state.updates
+                for cb in hooks:
+                    cb.saved(record())
+
+        def polled() -> str | None:
+            return next((r for r in (cb.stop_reason() for cb in hooks) if r is not None), None)
 
         while True:
             reason = None
-            if driver["streak"] >= stop.patience:
+            if state.streak >= run.patience:
                 reason = "threshold"
-            elif driver["updates"] >= max_updates:
+            elif state.updates >= max_updates:
                 reason = "budget"
-            elif budget.seconds is not None and driver["elapsed_s"] >= budget.seconds:
+            elif budget_s is not None and state.elapsed_s >= budget_s:
                 reason = "budget"
-            elif interrupt.requested:
-                reason = "interrupted"
+            else:
+                reason = polled()
             if reason is None:
-                length = min(eval_every, max_updates - driver["updates"])
+                length = min(eval_every, max_updates - state.updates)
                 interrupts.point("compile")
                 program = chunk_program(length)
                 evaluate_now = eval_program()
-                if interrupt.requested:  # during the compiles: stop before training
-                    reason = "interrupted"
+                reason = polled()  # during the compiles: stop before training
             if multi:  # the clocks and Ctrl-Cs of processes differ: all follow process 0
                 reason = _agree(reason)
             if reason is not None:
-                driver["stop_reason"] = reason
+                state = dataclasses.replace(state, stop_reason=reason)
                 break
 
             interrupts.point("train")
             t0 = time.perf_counter()
             carry, metrics = program(carry, hp)
-            metrics: UpdateMetrics = to_host(metrics)
+            metrics = to_host(metrics)
             chunk_s = time.perf_counter() - t0
             interrupts.point("eval")
             t1 = time.perf_counter()
             ev: EvalMetrics = to_host(evaluate_now(carry.learner, eval_keys))
             eval_s = time.perf_counter() - t1
 
-            first = driver["updates"]
+            first = state.updates
             done = first + length
             update_ids = list(range(first, done))
             update_rows = records.rows_from_tree(
@@ -494,38 +466,32 @@ def train(
             history["timing"].append(
                 {"update": done, "chunk_s": chunk_s, "eval_s": eval_s, "env_steps_per_s": steps_per_s}
             )
-            driver["updates"] = done
-            driver["chunks"] += 1
-            driver["elapsed_s"] += chunk_s + eval_s
-            driver["streak"] = driver["streak"] + 1 if stop.met(eval_rows) else 0
+            state = LoopState(
+                updates=done,
+                chunks=state.chunks + 1,
+                streak=state.streak + 1 if run.met(eval_rows) else 0,
+                elapsed_s=state.elapsed_s + chunk_s + eval_s,
+            )
             loop_s += chunk_s + eval_s
-
-            bad_actions += int(np.sum(metrics.nonfinite_actions))
-            if primary:
-                for line in nonfinite_warnings(metrics, first, done - 1):
-                    _write(bar, line)
-            if files is not None:
-                files.updates(update_rows)
-                files.evals(eval_rows)
-            _progress(bar, length, steps_per_s, eval_rows, bad_actions)
-            if store is not None and driver["chunks"] % checkpoint_every == 0:
+            info = ChunkInfo(
+                done,
+                done * per_update,
+                eval_rows,
+                steps_per_s,
+                chunk_s,
+                eval_s,
+                compile_s,
+                first,
+                update_rows,
+            )
+            for cb in hooks:
+                cb.chunk(info)
+            if store is not None and state.chunks % run.checkpoint_every == 0:
                 save()
-            if on_chunk is not None:
-                on_chunk(
-                    ChunkInfo(done, done * per_update, eval_rows, steps_per_s, chunk_s, eval_s, compile_s)
-                )
         save()
     finally:
-        interrupt.__exit__()
-        if bar is not None:
-            bar.close()
-        if files is not None:
-            files.json(dict(meta_static, driver=driver, history=history))
-            if history["evals"]:
-                records.plot_evals(
-                    history["evals"], os.path.join(out_dir, records.PLOT_PNG), title=os.path.basename(out_dir)
-                )
-            files.close()
+        for cb in reversed(hooks):
+            cb.end(record())
         if store is not None:
             store.close()
     return RunResult(
@@ -533,9 +499,9 @@ def train(
         carry=carry,
         hparams=hp,
         history=history,
-        stop_reason=driver["stop_reason"],
-        updates=driver["updates"],
-        env_steps=driver["updates"] * per_update,
+        stop_reason=state.stop_reason,
+        updates=state.updates,
+        env_steps=state.updates * per_update,
         out_dir=out_dir,
         compile_s=compile_s,
         wall_s=loop_s,
@@ -574,14 +540,6 @@ def _check_same_run(saved: dict, current: dict, out_dir: str) -> None:
         )
 
 
-def _progress_bar(enabled: bool, total: int, initial: int):
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, file=sys.stderr)
-
-
 def _check_demo_index(hp: HParams, demos: DemoSet) -> None:
     """Every seed's ``demo_index`` names a demonstration of ``demos`` (JAX would clamp it silently)."""
     n = int(demos.mask.shape[0])
@@ -590,42 +548,3 @@ def _check_demo_index(hp: HParams, demos: DemoSet) -> None:
         raise ValueError(
             f"HParams.demo_index must be below the number of demonstrations ({n}), got {index.max().item()}"
         )
-
-
-def nonfinite_warnings(metrics: UpdateMetrics, first: int, last: int) -> list[str]:
-    """Warning lines for the non-finite values of updates ``first``..``last`` (host metrics, any seeds)."""
-    lines = []
-    rows = int(np.sum(metrics.nonfinite_rows))
-    if rows:
-        lines.append(
-            f"winjax: warning: updates {first}-{last}: {rows} rollout rows had a non-finite reward or "
-            "observation and were left out of training"
-        )
-    actions = int(np.sum(metrics.nonfinite_actions))
-    if actions:
-        lines.append(
-            f"winjax: warning: updates {first}-{last}: the policy gave {actions} non-finite actions "
-            "(NaN or inf), which the env sanitised: its parameters or inputs are not finite"
-        )
-    return lines
-
-
-def _write(bar, msg: str) -> None:
-    if bar is not None:
-        bar.write(msg, file=sys.stderr)
-    else:
-        print(msg, file=sys.stderr)
-
-
-def _progress(bar, n: int, steps_per_s: float, eval_rows: Sequence[dict], bad_actions: int = 0) -> None:
-    if bar is None:
-        return
-    post = {"steps/s": f"{steps_per_s:,.0f}", "ret": f"{_mean_row(eval_rows, 'episode_return'):.3g}"}
-    if bad_actions:
-        post["NONFINITE ACTIONS"] = f"{bad_actions:,}"  # the run's total so far, once there are any
-    if eval_rows and eval_rows[0].get("success_rate") is not None:
-        post["success"] = f"{_mean_row(eval_rows, 'success_rate'):.2f}"
-        post["pickup"] = f"{_mean_row(eval_rows, 'pickup_rate'):.2f}"
-        post["collide"] = f"{_mean_row(eval_rows, 'collision_rate'):.2f}"
-    bar.set_postfix(post, refresh=False)
-    bar.update(n)

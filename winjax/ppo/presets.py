@@ -16,60 +16,11 @@ from collections.abc import Sequence
 
 import jax.numpy as jnp
 
-from winjax.checks import COUNT, Rule, check_fields
 from winjax.env.config import EnvConfig
 from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.run_config import RUN_RULES, RunConfig
 
-
-@dataclasses.dataclass(frozen=True)
-class RunConfig:
-    """The driver's settings (see `winjax.ppo.driver.train`).
-
-    Attributes:
-        seed: the run's base PRNG seed.
-        seeds: seeds trained side by side (vmapped) in one program.
-        eval_every: updates per chunk; an eval follows each chunk.
-        eval_episodes: fixed eval start states.
-        eval_steps: eval horizon (None: the env's ``max_steps``).
-        success_threshold: stop once every seed's success rate reaches this (None: never) ...
-        patience: ... for this many consecutive evals.
-        budget_updates: most updates (None: ``ppo.num_updates``).
-        budget_env_steps: most env steps per seed (None: no limit).
-        budget_minutes: most minutes of training and eval (None: no limit).
-        checkpoint_every: chunks between checkpoints.
-    """
-
-    seed: int = 0
-    seeds: int = 1
-    eval_every: int = 10
-    eval_episodes: int = 16
-    eval_steps: int | None = None
-    success_threshold: float | None = 0.9
-    patience: int = 3
-    budget_updates: int | None = None
-    budget_env_steps: int | None = None
-    budget_minutes: float | None = None
-    checkpoint_every: int = 1
-
-    def __post_init__(self):
-        check_fields(self, RUN_RULES)
-
-
-_OPTIONAL_COUNT = Rule(integer=True, low=1, optional=True)
-# What each numeric field of `RunConfig` may hold (`winjax.checks`).
-RUN_RULES = {
-    "seed": Rule(integer=True),
-    "seeds": COUNT,
-    "eval_every": COUNT,
-    "eval_episodes": COUNT,
-    "eval_steps": _OPTIONAL_COUNT,
-    "success_threshold": Rule(low=0.0, high=1.0, optional=True),
-    "patience": COUNT,
-    "budget_updates": Rule(integer=True, low=0, optional=True),
-    "budget_env_steps": Rule(integer=True, low=0, optional=True),
-    "budget_minutes": Rule(low=0.0, optional=True),
-    "checkpoint_every": COUNT,
-}
+__all__ = ["RUN_RULES", "Preset", "RunConfig", "apply_overrides", "describe", "preset"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,12 +33,12 @@ def rows_from_tree(tree, prefix: dict, seeds: int, axis_updates: bool) -> list[d
     """Rows from a host copy of a metrics struct.
 
     Args:
-        tree: a flax struct of numpy arrays, ``[S, U]`` per field (``axis_updates``) or ``[S]``.
+        tree: a flax struct or a flat dict of numpy arrays, ``[S, U]`` per field (``axis_updates``) or ``[S]``.
         prefix: fields put first in each row; values may be lists indexed ``[u]`` (``axis_updates``).
         seeds: S.
         axis_updates: whether the arrays have the update axis.
     """
-    fields = {k: np.asarray(v) for k, v in vars(tree).items()}
+    fields = {k: np.asarray(v) for k, v in (tree if isinstance(tree, dict) else vars(tree)).items()}
     rows = []
     n = next(iter(fields.values())).shape[1] if axis_updates else 1
     for u in range(n):
