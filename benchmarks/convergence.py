@@ -1,6 +1,6 @@
 """Wall-clock to convergence (M1 against M2 over seeds, demonstrations and N, with peers).
 
-Usage: ``python benchmarks/convergence.py --preset cpu-quick`` (the same as ``winjax bench convergence``);
+Usage: ``python benchmarks/convergence.py --preset shaped-cpu-quick`` (the same as ``winjax bench convergence``);
 ``--help`` lists the options. See `winjax.bench.convergence` for what it measures and how.
 """
 

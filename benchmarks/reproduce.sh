@@ -13,7 +13,7 @@ set -euo pipefail
 device=${1:?"which device: cpu, h100 or h200"}
 
 cpu() {
-  winjax bench convergence --preset cpu --seed 0 --pybullet-budget-s 900 --out runs/cpu_peers_shaped
+  winjax bench convergence --preset shaped-cpu-peers --seed 0 --pybullet-budget-s 900 --out runs/cpu_peers_shaped
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 64 --steps 20 --reps 5 --out runs/env_mjx_jax_cpu.json
   python benchmarks/train_throughput.py --backend c --num-envs 16 64 --max-steps 200 --reps 4 --out runs/train_c_cpu.json
@@ -28,10 +28,10 @@ cpu() {
 }
 
 h100() {
-  python benchmarks/convergence.py --preset strategies --budget-minutes 5 --no-peers --no-solo --out runs/strategies_shaped_h100
-  python benchmarks/convergence.py --preset full --budget-minutes 6 --no-solo --no-peers --out runs/full_shaped_h100
-  python benchmarks/convergence.py --preset paper --solo-only --seed 0 --out runs/solo_shaped_h100
-  python benchmarks/convergence.py --preset paper --impl jax --solo-only --with-brax --out runs/solo_brax_shaped_h100
+  python benchmarks/convergence.py --preset shaped-strategies --budget-minutes 5 --no-peers --no-solo --out runs/strategies_shaped_h100
+  python benchmarks/convergence.py --preset shaped-n-sweep --budget-minutes 6 --no-solo --no-peers --out runs/full_shaped_h100
+  python benchmarks/convergence.py --preset shaped-protocol --solo-only --seed 0 --out runs/solo_shaped_h100
+  python benchmarks/convergence.py --preset shaped-protocol --impl jax --solo-only --with-brax --out runs/solo_brax_shaped_h100
   python benchmarks/env_throughput.py --backend mjx --impl warp --batch 16384 65536 --out runs/env_mjx_warp_h100.json
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 16384 --steps 50 --reps 3 --out runs/env_mjx_jax_h100.json
   python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 65536 --reps 2 --no-rollout --no-brax --out runs/train_mjx_warp_h100.json

@@ -13,7 +13,7 @@ from winjax.bench import cli, convergence, provenance
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("conv")
     lines = []
-    p = convergence.preset("cpu-quick")
+    p = convergence.preset("shaped-cpu-quick")
     results = convergence.run(p, str(out), seed=0, progress=False, peers=True, log=lines.append)
     return p, results, out, lines
 
@@ -55,7 +55,7 @@ def test_groups_share_one_compiled_program(quick):
 
 def test_results_carry_device_versions_config_and_criteria(quick, tmp_path):
     p, r, out, _ = quick
-    with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
+    with open(os.path.join(out, "convergence_shaped-cpu-quick.json")) as f:
         saved = json.load(f)
     assert saved["device"].startswith("CPU") and saved["versions"]["jax"]
     provenance.check(saved)  # the one result schema: commit, command, ISO-UTC date...
@@ -89,7 +89,7 @@ def test_plots_are_written_and_not_blank(quick):
     names = sorted(os.path.basename(x) for x in r["plots"])
     # One N only: no speed-up-vs-N plot.
     kinds = ("curves", "demo_diagnostics", "peers", "per_demo")
-    assert names == [f"convergence_cpu-quick_{k}.png" for k in kinds]
+    assert names == [f"convergence_shaped-cpu-quick_{k}.png" for k in kinds]
     # The peers plot draws M1's mean success against its group's clock, one point per eval.
     m1 = r["winjax"]["m1_curve"]
     assert m1["agents"] == p.seeds and len(m1["success_rate"]) == p.budget_updates // p.criteria.eval_every
@@ -113,7 +113,7 @@ def test_strategies_are_compared_with_m1_and_paper(quick):
 def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     """Strategies split over two runs: each file has its own M1, pooled as more seeds."""
     p, _, out, _ = quick
-    with open(os.path.join(out, "convergence_cpu-quick.json")) as f:
+    with open(os.path.join(out, "convergence_shaped-cpu-quick.json")) as f:
         saved = json.load(f)
     paths = []
     for seed, name in enumerate(("paper", "recompute+dapg")):
@@ -132,8 +132,8 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     assert "vs_paper" in merged["analysis"]["strategies"]["success"]["recompute+dapg N2"]
     assert [s["strategies"] for s in merged["sources"]] == [["paper"], ["recompute+dapg"]]
     assert [s["partial"] for s in merged["sources"]] == [False, True]
-    assert os.path.exists(tmp_path / "merged" / "convergence_cpu-quick.json") and merged["plots"]
-    with open(tmp_path / "merged" / "convergence_cpu-quick.json") as f:
+    assert os.path.exists(tmp_path / "merged" / "convergence_shaped-cpu-quick.json") and merged["plots"]
+    with open(tmp_path / "merged" / "convergence_shaped-cpu-quick.json") as f:
         provenance.check(json.load(f))
     assert "strategies (M2 runs pooled" in lines[-1]
     bad = dict(saved, criteria=dict(saved["criteria"], patience=9))
@@ -169,7 +169,7 @@ def test_cli_help_lists_every_option(capsys):
     text = capsys.readouterr().out
     for flag in ("--preset", "--out", "--seeds", "--budget-updates", "--max-agents", "--no-peers", "--impl"):
         assert flag in text
-    assert "default: cpu-quick" in text
+    assert "default: shaped-cpu-quick" in text
     assert tuple(convergence.PRESETS) == cli.PRESET_NAMES
 
 
@@ -192,13 +192,15 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
     from winjax.cli import build_parser, main
 
     args = build_parser().parse_args(
-        ["bench", "convergence", "--preset", "strategies", "--backend", "c", "--demos", "3,0"]
+        ["bench", "convergence", "--preset", "shaped-strategies", "--backend", "c", "--demos", "3,0"]
     )
     p = cli.resolve(args)
     assert p.env.backend == "c" and p.demos == (3, 0) and p.env.mjx_impl == "warp"
     assert p.budget_minutes is None
     swept = cli.resolve(
-        build_parser().parse_args(["bench", "convergence", "--preset", "full", "--n-values", "20,50"])
+        build_parser().parse_args(
+            ["bench", "convergence", "--preset", "shaped-n-sweep", "--n-values", "20,50"]
+        )
     )
     assert swept.n_values == (20, 50) and swept.agents == swept.seeds * (1 + 2 * len(swept.demos))
     assert (
@@ -211,10 +213,16 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
     for bad, message in (
         (["--demos", "10"], "--demos: '10' is not a bundled demonstration index (0..9)"),
         (["--demos", "1,1"], "--demos must name distinct indices, got '1,1'"),
-        (["--preset", "cpu", "--demos", "1"], "--demos: preset 'cpu' runs no demonstrations"),
+        (
+            ["--preset", "shaped-cpu-peers", "--demos", "1"],
+            "--demos: preset 'shaped-cpu-peers' runs no demonstrations",
+        ),
         (["--n-values", "0"], "--n-values: '0' is not a whole number of updates >= 1"),
         (["--n-values", "5,5"], "--n-values must name distinct values, got '5,5'"),
-        (["--preset", "cpu", "--n-values", "5"], "--n-values: preset 'cpu' runs no demonstrations"),
+        (
+            ["--preset", "shaped-cpu-peers", "--n-values", "5"],
+            "--n-values: preset 'shaped-cpu-peers' runs no demonstrations",
+        ),
     ):
         assert main(["bench", "convergence", *bad]) == 2
         assert capsys.readouterr().err.strip() == f"winjax: error: {message}"
@@ -225,8 +233,8 @@ def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monk
     timing["time_to_success"] = {"reached": False}
     monkeypatch.setattr(convergence, "run_solo", lambda p, seed, progress, log: dict(timing, seed=seed))
     lines = []
-    convergence.run_solo_only(convergence.preset("cpu-quick"), str(tmp_path), seed=7, log=lines.append)
-    with open(tmp_path / "convergence_cpu-quick_solo.json") as f:
+    convergence.run_solo_only(convergence.preset("shaped-cpu-quick"), str(tmp_path), seed=7, log=lines.append)
+    with open(tmp_path / "convergence_shaped-cpu-quick_solo.json") as f:
         saved = json.load(f)
     assert saved["solo"]["seed"] == 7 and saved["base_seed"] == 7
     for key in ("device", "versions", "date", "criteria", "env"):
@@ -249,9 +257,9 @@ def test_solo_only_with_brax_compares_the_two(tmp_path, monkeypatch):
 
     monkeypatch.setattr(convergence, "run_brax", fake_brax)
     lines = []
-    p = convergence.preset("cpu-quick")
+    p = convergence.preset("shaped-cpu-quick")
     convergence.run_solo_only(p, str(tmp_path), seed=0, log=lines.append, brax=True)
-    with open(tmp_path / "convergence_cpu-quick_solo_brax.json") as f:
+    with open(tmp_path / "convergence_shaped-cpu-quick_solo_brax.json") as f:
         saved = json.load(f)
     assert saved["peer_ratios"]["brax"]["ratio"] == pytest.approx(2.5)
     assert lines[-1] == "winjax (lone agent, 4.0s incl. compile) 2.5x sooner than brax (10.0s)"
@@ -260,7 +268,7 @@ def test_solo_only_with_brax_compares_the_two(tmp_path, monkeypatch):
 
 def test_report_of_a_saved_file_whole_or_partial(quick, tmp_path):
     _, _, out, lines = quick
-    whole = os.path.join(out, "convergence_cpu-quick.json")
+    whole = os.path.join(out, "convergence_shaped-cpu-quick.json")
     assert convergence.report_file(whole) == lines[-1]
     with open(whole) as f:
         saved = json.load(f)
@@ -270,7 +278,7 @@ def test_report_of_a_saved_file_whole_or_partial(quick, tmp_path):
     text = convergence.report_file(str(tmp_path / "cut.json"))
     assert "partial results: settings done 1" in text and "M2 d0 N2 recompute+dapg" in text
     with open(tmp_path / "empty.json", "w") as f:
-        json.dump({"preset": "cpu-quick"}, f)
+        json.dump({"preset": "shaped-cpu-quick"}, f)
     with pytest.raises(ValueError, match="empty.json: no 'device' field"):
         convergence.report_file(str(tmp_path / "empty.json"))
 

@@ -44,6 +44,22 @@ def test_presets_and_typed_overrides():
     assert m1.hp.demo_updates.dtype == jnp.int32 and m1.ppo.num_envs == 128 and m1.env == q.env
 
 
+def test_one_namespace_of_preset_names():
+    import winjax
+    from winjax import configs
+    from winjax.bench.convergence import ConvergencePreset
+    from winjax.ppo.presets import Preset
+
+    kinds = configs.names()  # raises where a name means two things
+    assert {"quick", "paper", "gpu", "shaped-protocol", "paper-task"} <= set(kinds)
+    shaped = [n for n, k in kinds.items() if k == "experiment" and not n.startswith("paper-task")]
+    assert shaped and all(n.startswith("shaped-") for n in shaped)
+    assert isinstance(winjax.get_config("paper"), Preset) and winjax.get_config("paper").ppo.num_envs == 1
+    assert isinstance(winjax.get_config("shaped-protocol"), ConvergencePreset)
+    with pytest.raises(ValueError, match="unknown preset 'fast': choose one of quick"):
+        winjax.get_config("fast")
+
+
 @pytest.mark.parametrize(
     "override, message",
     [

@@ -37,7 +37,7 @@ def test_sb3_trains_on_winjax_physics_and_keeps_the_pybullet_peers_record():
 
 def test_the_benchmark_reports_the_third_peer_or_why_it_was_skipped(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # as without the peers extra
-    p = convergence.preset("cpu")
+    p = convergence.preset("shaped-cpu-peers")
     assert p.pybullet_budget_s  # the CPU report runs the SB3 peers
     skipped = convergence.run_sb3_winjax(p, log=lambda _: None)
     assert "pip install 'winjax[peers]'" in skipped["skipped"]

@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
         "off fixed-criteria evals, prints a report and writes JSON and plots.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    c.add_argument("--preset", default="cpu-quick", choices=PRESET_NAMES, help="benchmark set-up")
+    c.add_argument("--preset", default="shaped-cpu-quick", choices=PRESET_NAMES, help="benchmark set-up")
     c.add_argument(
         "--out",
         default=RUNS_DIR,

@@ -24,6 +24,7 @@ import numpy as np
 from winjax import peers
 from winjax.bench import provenance, stats
 from winjax.env.config import EnvConfig
+from winjax.ppo import presets as training
 from winjax.ppo.config import HParams, PPOConfig
 from winjax.ppo.run_config import RunConfig
 
@@ -160,9 +161,8 @@ class ConvergencePreset:
 
 
 def _shaped_quick_env(**overrides) -> EnvConfig:
-    base = dict(backend="c", observation="rich", max_steps=200)
-    base.update(overrides)
-    return EnvConfig.shaped(**base)
+    """The ``quick`` training preset's task (C MuJoCo, rich observation, shaped, 200 steps)."""
+    return dataclasses.replace(training.preset("quick").env, **overrides)
 
 
 def _cpu_quick() -> ConvergencePreset:
@@ -172,7 +172,7 @@ def _cpu_quick() -> ConvergencePreset:
     hp = HParams.create(policy_lr=1e-3, value_lr=1e-3, gamma=0.98, demo_updates=2)
     crit = Criteria(eval_every=2, eval_episodes=2, patience=1)
     return ConvergencePreset(
-        "cpu-quick",
+        "shaped-cpu-quick",
         "the whole pipeline in minutes on a 2-core CPU (2 seeds x {M1, 2 demos x 2 strategies} x N 2; "
         "no convergence)",
         env,
@@ -192,22 +192,13 @@ def _cpu_quick() -> ConvergencePreset:
 
 def _cpu() -> ConvergencePreset:
     # The same-CPU comparison: winjax's C-MuJoCo path against brax and PyBullet + SB3, 10 minutes each.
-    # 128 envs: the quick preset's learner with the batch that reached the threshold in ~250 updates.
-    env = _shaped_quick_env()
-    ppo = PPOConfig(
-        num_envs=128,
-        unroll_length=32,
-        num_minibatches=4,
-        num_epochs=4,
-        num_updates=400,
-        policy_hidden=(64, 64),
-        value_hidden=(64, 64),
-        demo_slot=256,
-    )
-    hp = HParams.create(policy_lr=1e-3, value_lr=1e-3, gamma=0.98, init_log_std=-0.5, demo_updates=20)
+    # The quick preset with 128 envs, the batch that reached the threshold in ~250 updates.
+    quick = training.preset("quick")
+    env, hp = quick.env, quick.hp
+    ppo = dataclasses.replace(quick.ppo, num_envs=128, num_updates=400)
     crit = Criteria(eval_every=10, eval_episodes=32, patience=2)
     return ConvergencePreset(
-        "cpu",
+        "shaped-cpu-peers",
         "one M1 agent on a 2-core CPU against brax and PyBullet + SB3, 10 minutes each",
         env,
         ppo,
@@ -273,7 +264,7 @@ def _gpu_preset(name: str, description: str, **changes) -> ConvergencePreset:
 
 def _paper() -> ConvergencePreset:
     return _gpu_preset(
-        "paper",
+        "shaped-protocol",
         "the paper's protocol: M1 and ten M2 agents (one demonstration each, N = 20), 10 seeds each; "
         "seed 0 alone is the paper's one-agent-per-setting run",
     )
@@ -281,7 +272,7 @@ def _paper() -> ConvergencePreset:
 
 def _full() -> ConvergencePreset:
     return _gpu_preset(
-        "full",
+        "shaped-n-sweep",
         "10 seeds x {M1, ten demonstrations} x N in {1, 5, 10, 20}: 410 agents on one GPU",
         n_values=(1, 5, 10, 20),
         max_agents=410,  # one program: 52,480 envs, a batch MJX Warp is efficient at
@@ -290,7 +281,7 @@ def _full() -> ConvergencePreset:
 
 def _strategies() -> ConvergencePreset:
     return _gpu_preset(
-        "strategies",
+        "shaped-strategies",
         "the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
         "5 seeds x ten demonstrations, N = 20",
         seeds=5,
@@ -370,8 +361,9 @@ def _paper_task_fidelity() -> ConvergencePreset:
         "paper-task-fidelity",
         "the paper's batch shape on the paper's task (one env x 4000 steps an epoch, Spinning Up's PPO): "
         "M1 and M2 with each of the ten demonstrations (N = 20), 5 seeds each, reward against epoch",
-        ppo=PPOConfig.paper(num_updates=150),
-        hp=HParams.paper(),
+        # The ``paper`` training preset's learner: the paper's batch shape and Spinning Up's settings.
+        ppo=dataclasses.replace(training.preset("paper").ppo, num_updates=150),
+        hp=training.preset("paper").hp,
         criteria=Criteria(eval_every=10, eval_episodes=8, patience=2),
         seeds=5,
         budget_updates=150,
@@ -404,11 +396,11 @@ def _paper_task_cpu() -> ConvergencePreset:
 
 
 PRESETS = {
-    "cpu-quick": _cpu_quick,
-    "cpu": _cpu,
-    "paper": _paper,
-    "full": _full,
-    "strategies": _strategies,
+    "shaped-cpu-quick": _cpu_quick,
+    "shaped-cpu-peers": _cpu,
+    "shaped-protocol": _paper,
+    "shaped-n-sweep": _full,
+    "shaped-strategies": _strategies,
     "paper-task": _paper_task,
     "paper-task-strategies": _paper_task_strategies,
     "paper-task-fidelity": _paper_task_fidelity,
@@ -416,10 +408,25 @@ PRESETS = {
 }
 
 
+# The shaped presets' earlier names, read only from result files written under them.
+RECORDED_NAMES = {
+    "cpu-quick": "shaped-cpu-quick",
+    "cpu": "shaped-cpu-peers",
+    "paper": "shaped-protocol",
+    "full": "shaped-n-sweep",
+    "strategies": "shaped-strategies",
+}
+
+
 def preset(name: str) -> ConvergencePreset:
     if name not in PRESETS:
         raise ValueError(f"unknown convergence preset {name!r}: choose one of {', '.join(PRESETS)}")
     return PRESETS[name]()
+
+
+def recorded_preset(name: str) -> ConvergencePreset:
+    """The preset a result file names, under its current name or an earlier one."""
+    return preset(RECORDED_NAMES.get(name, name))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -1312,7 +1319,7 @@ def report_file(path: str) -> str:
     for key in ("preset", "device", "date", "analysis", "agents"):
         if not results.get(key):
             raise ValueError(f"{path}: no {key!r} field: not a convergence result with an analysis")
-    p = dataclasses.replace(preset(results["preset"]), strategies=_strategies_ran(results["agents"]))
+    p = dataclasses.replace(recorded_preset(results["preset"]), strategies=_strategies_ran(results["agents"]))
     return report(p, results)
 
 
@@ -1378,7 +1385,7 @@ def merge_results(paths: Sequence[str], out_dir: str | None, log=print) -> dict:
     for i, (_, r) in enumerate(loaded):
         for row in r["agents"]:
             times.append(dict(row, source=i))
-    p = dataclasses.replace(preset(first["preset"]), strategies=_strategies_ran(times))
+    p = dataclasses.replace(recorded_preset(first["preset"]), strategies=_strategies_ran(times))
     mine = json.loads(json.dumps(dataclasses.asdict(p.criteria)))  # tuples as the file has lists
     if {k: first["criteria"].get(k) for k in mine} != mine:
         raise ValueError(

@@ -147,7 +147,9 @@ def measure(p, graph_mode: str | None, agents: int, episodes: int, steps: int, r
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--preset", default="paper", help="convergence preset whose env and learner to use")
+    ap.add_argument(
+        "--preset", default="shaped-protocol", help="convergence preset whose env and learner to use"
+    )
     ap.add_argument(
         "--impl", choices=("jax", "warp"), default=None, help="MJX implementation (default: the preset's)"
     )
