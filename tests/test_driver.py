@@ -58,6 +58,38 @@ def test_nonfinite_values_are_warned_about_per_chunk():
     assert line.startswith("winjax: warning: updates 4-7: the policy gave 8 non-finite actions"), line
 
 
+def test_callbacks_see_every_hook_and_the_loop_state_is_saved_typed():
+    from winjax.ppo.callbacks import Callback
+    from winjax.ppo.driver import LoopState
+
+    class Recorder(Callback):
+        def __init__(self):
+            self.calls = []
+
+        def start(self, start):
+            self.calls.append(("start", start.updates, start.max_updates))
+
+        def chunk(self, info):
+            self.calls.append(("chunk", info.first, info.updates, len(info.update_rows)))
+
+        def saved(self, record):
+            self.calls.append(("saved", LoopState(**record["driver"]).updates))
+
+        def end(self, record):
+            self.calls.append(("end", record["driver"]["stop_reason"]))
+
+    rec = Recorder()
+    r = runs.run("callbacks", callbacks=[rec])
+    chunks = [("chunk", u, u + 4, 4 * runs.SEEDS) for u in (0, 4, 8)]
+    saves = [("saved", u) for u in (4, 8, 12)]
+    assert rec.calls == [
+        ("start", 0, 12),
+        *[c for pair in zip(chunks, saves, strict=True) for c in pair],
+        ("end", "budget"),
+    ]
+    assert r.history["updates"] == runs.straight().history["updates"]
+
+
 def test_ctrl_c_saves_and_resume_is_exact():
     broken = runs.interrupted()
     assert broken.stop_reason == "interrupted" and broken.updates == 4
