@@ -395,6 +395,41 @@ def _paper_task_cpu() -> ConvergencePreset:
     )
 
 
+def _paper_task_n_sweep() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task-n-sweep",
+        "the paper's task: M1 and the paper's strategy with each demonstration at N in {1, 5, 10, 20}, "
+        "5 seeds each, in one program",
+        seeds=5,
+        n_values=(1, 5, 10, 20),
+        max_agents=205,
+    )
+
+
+def _paper_task_curriculum_cpu() -> ConvergencePreset:
+    # What a 2-core CPU can measure of the paper's task: one demonstration, two seeds, M1 against the
+    # paper's strategy, the curriculum alone and the curriculum with the demo rows in every batch.
+    # 64 envs x 32 steps (410 K env steps per agent in 200 updates), evals of the full 3000 steps.
+    base = _paper_task_strategies()
+    return dataclasses.replace(
+        base,
+        name="paper-task-curriculum-cpu",
+        description="the paper's task on a 2-core CPU: M1, the paper's strategy, the curriculum and the "
+        "curriculum with demo rows, demonstration 0, 2 seeds, 200 updates",
+        env=EnvConfig.paper(backend="c"),
+        ppo=dataclasses.replace(base.ppo, num_envs=64, num_updates=200),
+        criteria=Criteria(eval_every=50, eval_episodes=8, patience=2),
+        seeds=2,
+        demos=(0,),
+        budget_updates=200,
+        budget_minutes=None,
+        max_agents=8,
+        paper_seed0=False,
+        strategies=("paper", "reset", "recompute+dapg+reset"),
+        strategy_n=(("reset", 200), ("recompute+dapg+reset", 200)),
+    )
+
+
 PRESETS = {
     "shaped-cpu-quick": _cpu_quick,
     "shaped-cpu-peers": _cpu,
@@ -405,6 +440,8 @@ PRESETS = {
     "paper-task-strategies": _paper_task_strategies,
     "paper-task-fidelity": _paper_task_fidelity,
     "paper-task-cpu": _paper_task_cpu,
+    "paper-task-n-sweep": _paper_task_n_sweep,
+    "paper-task-curriculum-cpu": _paper_task_curriculum_cpu,
 }
 
 
