@@ -11,6 +11,8 @@ out numpy arrays, so SB3, CleanRL and the rest of the gymnasium ecosystem can us
   the next episode, and the finished one's last observation and info are in
   ``info["final_obs"]`` and ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``).
 
+Needs gymnasium (``pip install "winjax[gym]"``).
+
 Seeding follows gymnasium: ``reset(seed=s)`` makes the start state of a `WindowEnv`, and sub-env
 ``i`` of a `WindowVectorEnv` starts as a `WindowEnv` reset with seed ``s + i`` does.
 """
