@@ -308,17 +308,13 @@ def _paper_task_preset(name: str, description: str, **changes) -> ConvergencePre
         ppo=_gpu_ppo(128, 500, 256),
         hp=_gpu_hp(gamma=0.99),
         criteria=Criteria(eval_every=20, eval_episodes=16, patience=2),
-        seeds=10,
-        demos=tuple(range(10)),
-        n_values=(20,),
         budget_updates=500,
         max_agents=210,
-        paper_seed0=True,
         solo=False,
         brax=False,
     )
     fields.update(changes)
-    return ConvergencePreset(name, description, **fields)
+    return _gpu_preset(name, description, **fields)
 
 
 def _paper_task() -> ConvergencePreset:
