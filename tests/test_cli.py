@@ -87,9 +87,15 @@ def test_user_mistakes_are_one_clear_line(override, message, capsys):
 def test_help_shows_every_default(capsys):
     with pytest.raises(SystemExit):
         cli.main(["train", "--help"])
-    out = capsys.readouterr().out
-    for default in ("(default: quick)", "(default: [])", "(default: False)"):
+    out = " ".join(capsys.readouterr().out.split())
+    for default in ("(default: quick)", "(default: False)", "--ppo.num-envs INT"):
         assert default in out
+    # Every config field is a flag whose default is the chosen preset's, with its docstring as help.
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--preset", "paper", "--help"])
+    paper = " ".join(capsys.readouterr().out.split())
+    assert "environments stepped in parallel (vmapped) during the rollout. (default: 1)" in paper
+    assert "--env.scene.window-mass FLOAT" in paper and "--hp.reset-fraction FLOAT" in paper
     with pytest.raises(SystemExit):
         cli.main(["eval", "--help"])
     assert "the run's own eval starts (default: None)" in " ".join(capsys.readouterr().out.split())
@@ -159,6 +165,30 @@ def test_every_subcommand_help_lists_every_option_with_its_default():
         "bench convergence",
     ):
         assert f"winjax {command}" in seen, command
+
+
+def test_config_flags_and_set_overrides_agree(capsys):
+    """``--ppo.num-envs 8`` is ``--set ppo.num_envs=8``; ``--set`` is applied after the flags."""
+    flags = [
+        "--ppo.num-envs",
+        "8",
+        "--hp.gamma",
+        "0.9",
+        "--env.scene.window-mass",
+        "9",
+        "--ppo.policy-hidden",
+    ]
+    assert cli.main(["train", "--show", *flags, "32", "16", "--ppo.normalize-obs", "False"]) == 0
+    by_flags = json.loads(capsys.readouterr().out)
+    sets = ["ppo.num_envs=8", "hp.gamma=0.9", "env.scene.window_mass=9", "ppo.policy_hidden=32,16"]
+    assert cli.main(["train", "--show", "--set", *sets, "ppo.normalize_obs=false"]) == 0
+    assert json.loads(capsys.readouterr().out) == by_flags
+    assert by_flags["ppo"]["num_envs"] == 8 and by_flags["ppo"]["policy_hidden"] == [32, 16]
+    assert cli.main(["train", "--show", "--ppo.num-envs", "8", "--set", "ppo.num_envs=16"]) == 0
+    assert json.loads(capsys.readouterr().out)["ppo"]["num_envs"] == 16
+    with pytest.raises(SystemExit) as e:  # the config's own check, reported by the flag parser
+        cli.main(["train", "--show", "--ppo.num-envs", "-4"])
+    assert e.value.code == 2 and "PPOConfig.num_envs must be an integer >= 1" in capsys.readouterr().err
 
 
 def test_show_prints_the_resolved_settings(capsys):

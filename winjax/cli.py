@@ -137,21 +137,38 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_demos_subcommands(sub)
 
-    from winjax.train_cli import add_parsers as add_train_subcommands
+    from winjax.train_cli import EVAL_DESCRIPTION, TRAIN_DESCRIPTION
 
-    add_train_subcommands(sub)
+    # Listed here for the overview; their options are tyro's, over the config dataclasses (`main`).
+    for name, text in (("train", TRAIN_DESCRIPTION), ("eval", EVAL_DESCRIPTION)):
+        sub.add_parser(
+            name,
+            help=text.split(" (")[0].rstrip(".").lower(),
+            add_help=False,
+            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        )
     return p
+
+
+TYRO_COMMANDS = ("train", "eval")
 
 
 def main(argv=None) -> int:
     """Runs one command: 0 on success, 2 for bad input (one line on stderr), 130 after a Ctrl-C."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        args = build_parser().parse_args(argv)
+        if argv and argv[0] in TYRO_COMMANDS:
+            from winjax import train_cli
+
+            fn, args = getattr(train_cli, "cmd_" + argv[0]), argv[1:]
+        else:
+            parsed = build_parser().parse_args(argv)
+            fn, args = parsed.fn, parsed
         from winjax.runtime import prepare_jax_runtime
 
         prepare_jax_runtime()
         try:
-            return args.fn(args)
+            return fn(args)
         except (ValueError, FileNotFoundError) as e:
             print(f"winjax: error: {e}", file=sys.stderr)
             return 2

@@ -1,4 +1,4 @@
-"""``winjax train`` and ``winjax eval``: the sub-commands' parsers and handlers (registered by `winjax.cli`).
+"""``winjax train`` and ``winjax eval``: their options (tyro, over the config dataclasses) and handlers.
 
 Nothing here imports JAX at module level: `winjax.cli.main` sets up the process before JAX starts.
 """
@@ -10,103 +10,145 @@ import dataclasses
 import json
 import os
 import sys
+from typing import Annotated, Literal
+
+import numpy as np
+import tyro
 
 
-def add_parsers(sub) -> None:
-    """Adds the ``train`` and ``eval`` sub-parsers to ``sub`` (an ``add_subparsers`` result)."""
-    fmt = argparse.ArgumentDefaultsHelpFormatter
-    t = sub.add_parser(
-        "train",
-        help="train PPO (optionally with demonstrations, mode M2)",
-        formatter_class=fmt,
-        description=(
-            "Train PPO on the window task. Presets: quick (a 2-core CPU: C MuJoCo, 64 envs, "
-            "under 10 minutes), paper (the paper's batch shape: one env, 4000 steps per update), gpu "
-            "(4096 MJX envs). Settings the preset fixes can be changed with --set section.field=value, "
-            "sections env (EnvConfig, env.scene.* for SceneConfig), ppo (PPOConfig), hp (HParams) and "
-            "run (the driver); --show prints them all."
-        ),
-    )
-    t.add_argument("--preset", choices=("quick", "paper", "gpu"), default="quick", help="base settings")
-    t.add_argument("--out", default=None, help="output directory; None: out/train-<preset>")
-    t.add_argument(
-        "--demos",
-        default=None,
-        help="demonstrations (mode M2): a .npz file or a folder of them (demos/), checked and replayed by "
-        "the validator first (winjax demos check)",
-    )
-    t.add_argument(
-        "--allow-unvalidated",
-        action="store_true",
-        help="train on demonstrations without the validator's replay (and on files of DemoSet rows)",
-    )
-    t.add_argument(
-        "--demo-updates",
-        type=int,
-        default=None,
-        help="N, updates with demos; None: the preset's hp.demo_updates",
-    )
-    t.add_argument(
-        "--seeds", type=int, default=None, help="seeds trained at once; None: the preset's run.seeds"
-    )
-    t.add_argument("--seed", type=int, default=None, help="base seed; None: the preset's run.seed")
-    t.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
-    t.add_argument(
-        "--set",
-        dest="overrides",
-        nargs="+",
-        action="extend",
-        default=[],
-        metavar="KEY=VALUE",
-        help="overrides, e.g. ppo.num_envs=128 env.max_steps=500 hp.policy_lr=1e-4",
-    )
-    t.add_argument("--show", action="store_true", help="print the resolved settings and exit")
-    t.add_argument("--no-progress", action="store_true", help="no progress bar")
-    t.add_argument(
-        "--compilation-cache",
-        default=None,
-        metavar="DIR",
-        help="JAX's persistent compilation cache, so a second run skips most of its compile; 'none' "
-        "turns it off; None: $WINJAX_JAX_CACHE, else ~/.cache/winjax/jax",
-    )
-    t.set_defaults(fn=cmd_train)
-
-    e = sub.add_parser("eval", help="evaluate a checkpoint's deterministic policy", formatter_class=fmt)
-    e.add_argument("--checkpoint", required=True, help="a run's --out directory (or its checkpoints/)")
-    e.add_argument(
-        "--episodes", type=int, default=None, help="eval start states; None: the run's own eval starts"
-    )
-    e.add_argument("--steps", type=int, default=None, help="eval horizon; None: the env's max_steps")
-    e.add_argument(
-        "--seed", type=int, default=None, help="seed of fresh eval start states; None: the run's own starts"
-    )
-    e.add_argument("--step", type=int, default=None, help="checkpoint step; None: the latest")
-    e.add_argument("--json", default=None, help="also write the results to this JSON file")
-    e.set_defaults(fn=cmd_eval)
+# The commands' own options. The config sections (``--env.*``, ``--ppo.*``, ``--hp.*``, ``--run.*``)
+# are the dataclasses' fields, added by `train_options_type` with the chosen preset's values as their
+# defaults and their docstrings as help; nothing here restates a config default.
+@dataclasses.dataclass(frozen=True)
+class TrainCommand:
+    preset: Literal["quick", "paper", "gpu"] = "quick"
+    """base settings: quick (2-core CPU, C MuJoCo), paper (the paper's batch shape) or gpu (4096 MJX envs)"""
+    out: str | None = None
+    """output directory; None: out/train-<preset>"""
+    demos: str | None = None
+    """demonstrations (mode M2): a .npz file or a folder of them, checked as winjax demos check does"""
+    allow_unvalidated: bool = False
+    """train on demonstrations without the validator's replay (and on files of DemoSet rows)"""
+    demo_updates: int | None = None
+    """N, updates with demos (the same as --hp.demo-updates); None: the preset's"""
+    seeds: int | None = None
+    """seeds trained at once (the same as --run.seeds); None: the preset's"""
+    seed: int | None = None
+    """base seed (the same as --run.seed); None: the preset's"""
+    resume: bool = False
+    """continue the checkpoint in --out"""
+    set: tuple[str, ...] = ()
+    """overrides as section.field=value, applied after the flags, e.g. ppo.num_envs=128 hp.gamma=0.9"""
+    show: bool = False
+    """print the resolved settings and exit"""
+    no_progress: bool = False
+    """no progress bar"""
+    compilation_cache: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
+    """JAX's compilation cache ('none': off); None: $WINJAX_JAX_CACHE, else ~/.cache/winjax/jax"""
 
 
-def resolve_preset(args):
-    """The preset with ``--set`` overrides and the dedicated flags applied."""
+@dataclasses.dataclass(frozen=True)
+class EvalCommand:
+    checkpoint: str
+    """a run's --out directory (or its checkpoints/)"""
+    episodes: int | None = None
+    """eval start states; None: the run's own eval starts"""
+    steps: int | None = None
+    """eval horizon; None: the env's max_steps"""
+    seed: int | None = None
+    """seed of fresh eval start states; None: the run's own starts"""
+    step: int | None = None
+    """checkpoint step; None: the latest"""
+    json: str | None = None
+    """also write the results to this JSON file"""
+
+
+TRAIN_DESCRIPTION = (
+    "Train PPO on the window task (optionally with demonstrations: mode M2). Every flag's default is the "
+    "preset's: --preset paper --help shows the paper preset's."
+)
+EVAL_DESCRIPTION = "Evaluate a checkpoint's deterministic policy."
+
+
+def _hparams_type(hp):
+    """A dataclass of `HParams`' flat fields with ``hp``'s values as defaults, for the command line."""
+    from winjax.ppo.config import HPARAM_RULES, hparam_docs
+
+    docs = hparam_docs()
+    fields = []
+    for name, rule in HPARAM_RULES.items():
+        kind = int if rule.integer else float
+        # The float32 value's shortest decimal: 0.99, not 0.9900000095367432 (the same float32).
+        value = kind(np.format_float_positional(np.asarray(getattr(hp, name))[()], trim="-"))
+        fields.append(
+            (name, Annotated[kind, tyro.conf.arg(help=docs[name])], dataclasses.field(default=value))
+        )
+    return dataclasses.make_dataclass("HParamsFlags", fields, frozen=True)
+
+
+def train_options_type(p):
+    """The ``winjax train`` options: `TrainCommand` and the sections of preset ``p``, its values the
+    defaults. Booleans of the sections take a value (``--ppo.normalize-obs False``), as ``--set`` does."""
+    from winjax.env.config import EnvConfig
+    from winjax.ppo.config import PPOConfig
+    from winjax.ppo.run_config import RunConfig
+
+    section = tyro.conf.FlagConversionOff
+    hp_type = _hparams_type(p.hp)
+    return dataclasses.make_dataclass(
+        "TrainOptions",
+        [
+            ("env", Annotated[EnvConfig, section], dataclasses.field(default=p.env)),
+            ("ppo", Annotated[PPOConfig, section], dataclasses.field(default=p.ppo)),
+            ("hp", Annotated[hp_type, section], dataclasses.field(default=hp_type())),
+            ("run", Annotated[RunConfig, section], dataclasses.field(default=p.run)),
+        ],
+        bases=(TrainCommand,),
+        frozen=True,
+    )
+
+
+def _first_pass(argv):
+    """``--preset`` and ``--demos`` alone: they choose the defaults every other flag shows."""
+    first = argparse.ArgumentParser(add_help=False)
+    first.add_argument("--preset", default=TrainCommand.preset)
+    first.add_argument("--demos", default=None)
+    known, _ = first.parse_known_args(argv)
+    return known
+
+
+def parse_train(argv):
+    """``(options, preset)``: ``winjax train``'s arguments, and the preset they resolve to (the flags,
+    then ``--set`` and the dedicated flags applied)."""
     from winjax.ppo.presets import apply_overrides, preset
 
-    overrides = list(args.overrides)
-    if not args.demos:
-        # M1 has no use for a demo slot; dropping it lets small --set ppo.num_envs values validate.
-        overrides.insert(0, "ppo.demo_slot=0")
-    p = apply_overrides(preset(args.preset), overrides)
+    known = _first_pass(argv)
+    p = preset(known.preset) if known.preset in ("quick", "paper", "gpu") else preset("quick")
+    if not known.demos:
+        # M1 has no use for a demo slot; dropping it lets small --ppo.num-envs values validate.
+        p = dataclasses.replace(p, ppo=dataclasses.replace(p.ppo, demo_slot=0))
+    opts = tyro.cli(
+        train_options_type(p), args=argv, prog="winjax train", description=TRAIN_DESCRIPTION, config=_STYLE
+    )
+    hp = p.hp.replace(**dataclasses.asdict(opts.hp))
+    p = dataclasses.replace(p, env=opts.env, ppo=opts.ppo, hp=hp, run=opts.run)
+    p = apply_overrides(p, opts.set)
     run = p.run
-    if args.seeds is not None:
-        run = dataclasses.replace(run, seeds=args.seeds)
-    if args.seed is not None:
-        run = dataclasses.replace(run, seed=args.seed)
+    if opts.seeds is not None:
+        run = dataclasses.replace(run, seeds=opts.seeds)
+    if opts.seed is not None:
+        run = dataclasses.replace(run, seed=opts.seed)
     hp = p.hp
-    if args.demo_updates is not None:
-        if args.demo_updates < 0:
-            raise ValueError(f"--demo-updates must be >= 0, got {args.demo_updates}")
-        import jax.numpy as jnp
+    if opts.demo_updates is not None:
+        hp = hp.replace(demo_updates=opts.demo_updates)  # checked by HParams' own rules
+    return opts, dataclasses.replace(p, run=run, hp=hp)
 
-        hp = hp.replace(demo_updates=jnp.asarray(args.demo_updates, jnp.int32))
-    return dataclasses.replace(p, run=run, hp=hp)
+
+def parse_eval(argv) -> EvalCommand:
+    return tyro.cli(EvalCommand, args=argv, prog="winjax eval", description=EVAL_DESCRIPTION, config=_STYLE)
+
+
+_STYLE = (tyro.conf.FlagCreatePairsOff,)
 
 
 def load_demo_set(path: str, env, config, hp):
@@ -123,11 +165,11 @@ def load_demo_set(path: str, env, config, hp):
     return load_demos(path, env, config, hp)
 
 
-def cmd_train(args) -> int:
+def cmd_train(argv) -> int:
     from winjax import interrupts
 
     interrupts.point("startup")
-    p = resolve_preset(args)
+    args, p = parse_train(argv)
     out = args.out or os.path.join("out", f"train-{p.name}")
     if args.show:
         from winjax.ppo.checkpoint import hparams_to_json
@@ -220,13 +262,14 @@ def _print_summary(result) -> None:
         print(f"  records, checkpoints and {PLOT_PNG} in {result.out_dir}")
 
 
-def cmd_eval(args) -> int:
+def cmd_eval(argv) -> int:
     import jax
     import numpy as np
 
     from winjax.ppo.checkpoint import load_checkpoint
     from winjax.ppo.evaluation import evaluate_seeds
 
+    args = parse_eval(argv)
     ck = load_checkpoint(args.checkpoint, args.step)
     env = ck.make_env()
     ppo = ck.ppo(env)
