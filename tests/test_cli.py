@@ -186,9 +186,23 @@ def test_config_flags_and_set_overrides_agree(capsys):
     assert by_flags["ppo"]["num_envs"] == 8 and by_flags["ppo"]["policy_hidden"] == [32, 16]
     assert cli.main(["train", "--show", "--ppo.num-envs", "8", "--set", "ppo.num_envs=16"]) == 0
     assert json.loads(capsys.readouterr().out)["ppo"]["num_envs"] == 16
-    with pytest.raises(SystemExit) as e:  # the config's own check, reported by the flag parser
-        cli.main(["train", "--show", "--ppo.num-envs", "-4"])
-    assert e.value.code == 2 and "PPOConfig.num_envs must be an integer >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--ppo.num-envs", "-4"], "PPOConfig.num_envs must be an integer >= 1, got -4"),
+        (["--ppo.num-env", "3"], "Unrecognized options: --ppo.num-env, 3 (did you mean --ppo.num-envs?)"),
+        (["--ppo.num-envs", "abc"], "--ppo.num-envs: invalid literal for int()"),
+        (["--ppo.policy", "beta"], "invalid choice 'beta' for argument '--ppo.policy'"),
+        (["--hp.gamma", "nan"], "HParams.gamma must be a finite number in [0, 1], got nan"),
+        (["--ppo.num-minibatches", "3"], "not divisible by num_minibatches = 3"),
+    ],
+)
+def test_bad_flags_are_one_clear_line(flags, message, capsys):
+    assert cli.main(["train", "--show", *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err, err
 
 
 def test_show_prints_the_resolved_settings(capsys):

@@ -127,9 +127,7 @@ def parse_train(argv):
     if not known.demos:
         # M1 has no use for a demo slot; dropping it lets small --ppo.num-envs values validate.
         p = dataclasses.replace(p, ppo=dataclasses.replace(p.ppo, demo_slot=0))
-    opts = tyro.cli(
-        train_options_type(p), args=argv, prog="winjax train", description=TRAIN_DESCRIPTION, config=_STYLE
-    )
+    opts = _cli(train_options_type(p), argv, "winjax train", TRAIN_DESCRIPTION)
     hp = p.hp.replace(**dataclasses.asdict(opts.hp))
     p = dataclasses.replace(p, env=opts.env, ppo=opts.ppo, hp=hp, run=opts.run)
     p = apply_overrides(p, opts.set)
@@ -145,10 +143,50 @@ def parse_train(argv):
 
 
 def parse_eval(argv) -> EvalCommand:
-    return tyro.cli(EvalCommand, args=argv, prog="winjax eval", description=EVAL_DESCRIPTION, config=_STYLE)
+    return _cli(EvalCommand, argv, "winjax eval", EVAL_DESCRIPTION)
 
 
 _STYLE = (tyro.conf.FlagCreatePairsOff,)
+
+
+def _cli(cls, argv, prog: str, description: str):
+    """``tyro.cli``, its parse errors turned into the one line every winjax command gives (a ValueError):
+    tyro draws them as a box for a terminal, which a log or a CI run reads as noise."""
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            return tyro.cli(cls, args=argv, prog=prog, description=description, config=_STYLE)
+    except SystemExit as e:
+        if not e.code:
+            raise  # --help
+        raise ValueError(_one_line(err.getvalue())) from None
+
+
+def _one_line(text: str) -> str:
+    # A box of rich's (drawn with line characters for a terminal, ASCII for a pipe): a title row, then
+    # blocks split by rule rows; the first block is the message.
+    rows = [r.strip("│|╭╮╰╯+ \t") for r in text.splitlines()]
+    rows = [r for r in rows if r]
+    rule = lambda r: set(r) <= set("─-=═")  # noqa: E731
+    if len(rows) > 1 and not rule(rows[0]) and ("───" in rows[0] or rule(rows[1])):
+        rows = rows[1:]  # the title
+    blocks, block = [], []
+    for row in rows + ["-"]:
+        if rule(row):
+            if block:
+                blocks.append(" ".join(block))
+            block = []
+        else:
+            block.append(row)
+    if not blocks:
+        return " ".join(text.split())
+    message = blocks[0].removeprefix("Error parsing ")
+    if len(blocks) > 1 and blocks[1].startswith("Perhaps you meant:"):
+        message += f" (did you mean {blocks[1].split()[3]}?)"
+    return message
 
 
 def load_demo_set(path: str, env, config, hp):
