@@ -149,6 +149,7 @@ def test_every_subcommand_help_lists_every_option_with_its_default():
     for command in (
         "train",
         "eval",
+        "export",
         "render",
         "demos record",
         "demos check",

@@ -1,4 +1,4 @@
-"""``winjax train`` and ``winjax eval``: the sub-commands' parsers and handlers (registered by `winjax.cli`).
+"""``winjax train``, ``winjax eval`` and ``winjax export``: the sub-commands' parsers and handlers (registered by `winjax.cli`).
 
 Nothing here imports JAX at module level: `winjax.cli.main` sets up the process before JAX starts.
 """
@@ -13,7 +13,7 @@ import sys
 
 
 def add_parsers(sub) -> None:
-    """Adds the ``train`` and ``eval`` sub-parsers to ``sub`` (an ``add_subparsers`` result)."""
+    """Adds the ``train``, ``eval`` and ``export`` sub-parsers to ``sub`` (an ``add_subparsers`` result)."""
     fmt = argparse.ArgumentDefaultsHelpFormatter
     t = sub.add_parser(
         "train",
@@ -83,6 +83,29 @@ def add_parsers(sub) -> None:
     e.add_argument("--step", type=int, default=None, help="checkpoint step; None: the latest")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(fn=cmd_eval)
+
+    x = sub.add_parser(
+        "export",
+        help="write a checkpoint's deterministic policy as ONNX and as a NumPy function",
+        formatter_class=fmt,
+        description=(
+            "Write policy.onnx (input obs float32 [batch, obs], the raw observation; output action float32 "
+            "[batch, act] in [-1, 1]), policy.npz with policy.py (the same function in NumPy alone) and "
+            "policy.json (env, sizes, step, seed). ONNX needs the 'export' extra."
+        ),
+    )
+    x.add_argument("--checkpoint", required=True, help="a run's --out directory (or its checkpoints/)")
+    x.add_argument("--out", default=None, help="folder to write; None: export/ in the run's directory")
+    x.add_argument("--seed", type=int, default=0, help="which of the checkpoint's seeds")
+    x.add_argument("--step", type=int, default=None, help="checkpoint step; None: the latest")
+    x.add_argument(
+        "--check",
+        action="store_true",
+        help="first compare ONNX Runtime and NumPy with the JAX policy on 1,000 observations (exit 1 "
+        "and write nothing above 1e-5)",
+    )
+    x.add_argument("--force", action="store_true", help="replace the --out folder if it exists")
+    x.set_defaults(fn=cmd_export)
 
 
 def resolve_preset(args):
@@ -257,4 +280,39 @@ def cmd_eval(args) -> int:
             json.dump(
                 {"checkpoint": ck.path, "episodes": episodes, "steps": steps, "rows": rows}, f, indent=1
             )
+    return 0
+
+
+def cmd_export(args) -> int:
+    from winjax.ppo.checkpoint import CHECKPOINT_SUBDIR, load_checkpoint, resolve_checkpoint_dir
+    from winjax.ppo.export import TOLERANCE, CheckFailed, export_policy
+
+    directory = resolve_checkpoint_dir(args.checkpoint)
+    out = args.out
+    if out is None:
+        run_dir = (
+            os.path.dirname(directory) if os.path.basename(directory) == CHECKPOINT_SUBDIR else directory
+        )
+        out = os.path.join(run_dir, "export")
+    ck = load_checkpoint(directory, args.step)
+    try:
+        result = export_policy(ck, out, seed=args.seed, check=args.check, force=args.force)
+    except ImportError as e:
+        print(f"winjax: error: {e}", file=sys.stderr)
+        return 2
+    except CheckFailed as e:
+        print(f"winjax: export check failed: {e}", file=sys.stderr)
+        return 1
+    m = result.meta
+    shapes = f"{m['input']['name']} {m['input']['shape']} -> {m['output']['name']} {m['output']['shape']}"
+    print(
+        f"wrote {result.path}: policy.onnx, policy.npz + policy.py, policy.json (seed {args.seed}, update "
+        f"{ck.step}; {shapes})"
+    )
+    if result.errors is not None:
+        errors = ", ".join(f"{name} {e:.1e}" for name, e in result.errors.items())
+        n = m["check"]["observations"]
+        print(
+            f"  check: max abs error against the JAX policy {errors} (at most {TOLERANCE:g}), {n:,} observations"
+        )
     return 0

@@ -65,6 +65,11 @@ def update_obs_stats(stats: ObsStats, obs: jax.Array, weight: jax.Array | None =
     return ObsStats(count=n, mean=mean, m2=m2)
 
 
+def obs_std(stats: ObsStats) -> jax.Array:
+    """f32[obs_size]: the scale `normalize_obs` divides by, ``sqrt(var + 1e-8)`` (an exported policy's)."""
+    return jnp.sqrt(stats.var + _VAR_EPS)
+
+
 def normalize_obs(stats: ObsStats, obs: jax.Array, clip: float = 10.0) -> jax.Array:
     """Standardises observations (any leading shape) and clips them to ``[-clip, clip]``."""
     z = (obs - stats.mean) * jax.lax.rsqrt(stats.var + _VAR_EPS)
