@@ -137,20 +137,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_demos_subcommands(sub)
 
-    from winjax.train_cli import EVAL_DESCRIPTION, TRAIN_DESCRIPTION
+    from winjax.train_cli import EVAL_DESCRIPTION, EXPORT_DESCRIPTION, TRAIN_DESCRIPTION
 
     # Listed here for the overview; their options are tyro's, over the config dataclasses (`main`).
-    for name, text in (("train", TRAIN_DESCRIPTION), ("eval", EVAL_DESCRIPTION)):
+    described = (("train", TRAIN_DESCRIPTION), ("eval", EVAL_DESCRIPTION), ("export", EXPORT_DESCRIPTION))
+    for name, text in described:
         sub.add_parser(
             name,
-            help=text.split(" (")[0].rstrip(".").lower(),
+            help=_summary(text),
             add_help=False,
             formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         )
     return p
 
 
-TYRO_COMMANDS = ("train", "eval")
+TYRO_COMMANDS = ("train", "eval", "export")
+
+
+def _summary(description: str) -> str:
+    first = description.split(" (")[0].split(":")[0].rstrip(".")
+    return first[0].lower() + first[1:]
 
 
 def main(argv=None) -> int:

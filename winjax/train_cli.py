@@ -1,4 +1,4 @@
-"""``winjax train`` and ``winjax eval``: their options (tyro, over the config dataclasses) and handlers.
+"""``winjax train``, ``eval`` and ``export``: their options (tyro, over the config dataclasses) and handlers.
 
 Nothing here imports JAX at module level: `winjax.cli.main` sets up the process before JAX starts.
 """
@@ -63,6 +63,28 @@ class EvalCommand:
     """also write the results to this JSON file"""
 
 
+@dataclasses.dataclass(frozen=True)
+class ExportCommand:
+    checkpoint: str
+    """a run's --out directory (or its checkpoints/)"""
+    out: str | None = None
+    """folder to write; None: export/ in the run's directory"""
+    seed: int = 0
+    """which of the checkpoint's seeds"""
+    step: int | None = None
+    """checkpoint step; None: the latest"""
+    check: bool = False
+    """first compare ONNX and NumPy with the JAX policy on 1,000 observations (above 1e-5: exit 1)"""
+    force: bool = False
+    """replace the --out folder if it exists"""
+
+
+EXPORT_DESCRIPTION = (
+    "Write a checkpoint's deterministic policy as ONNX and as a NumPy function: policy.onnx (input obs "
+    "float32 [batch, obs], the raw observation; output action float32 [batch, act] in [-1, 1]), policy.npz "
+    "with policy.py (the same function in NumPy alone) and policy.json (env, sizes, step, seed). ONNX "
+    "needs the 'export' extra."
+)
 TRAIN_DESCRIPTION = (
     "Train PPO on the window task (optionally with demonstrations: mode M2). Every flag's default is the "
     "preset's: --preset paper --help shows the paper preset's."
@@ -338,4 +360,40 @@ def cmd_eval(argv) -> int:
             json.dump(
                 {"checkpoint": ck.path, "episodes": episodes, "steps": steps, "rows": rows}, f, indent=1
             )
+    return 0
+
+
+def cmd_export(argv) -> int:
+    args = _cli(ExportCommand, argv, "winjax export", EXPORT_DESCRIPTION)
+    from winjax.ppo.checkpoint import CHECKPOINT_SUBDIR, load_checkpoint, resolve_checkpoint_dir
+    from winjax.ppo.export import TOLERANCE, CheckFailed, export_policy
+
+    directory = resolve_checkpoint_dir(args.checkpoint)
+    out = args.out
+    if out is None:
+        run_dir = (
+            os.path.dirname(directory) if os.path.basename(directory) == CHECKPOINT_SUBDIR else directory
+        )
+        out = os.path.join(run_dir, "export")
+    ck = load_checkpoint(directory, args.step)
+    try:
+        result = export_policy(ck, out, seed=args.seed, check=args.check, force=args.force)
+    except ImportError as e:
+        print(f"winjax: error: {e}", file=sys.stderr)
+        return 2
+    except CheckFailed as e:
+        print(f"winjax: export check failed: {e}", file=sys.stderr)
+        return 1
+    m = result.meta
+    shapes = f"{m['input']['name']} {m['input']['shape']} -> {m['output']['name']} {m['output']['shape']}"
+    print(
+        f"wrote {result.path}: policy.onnx, policy.npz + policy.py, policy.json (seed {args.seed}, update "
+        f"{ck.step}; {shapes})"
+    )
+    if result.errors is not None:
+        errors = ", ".join(f"{name} {e:.1e}" for name, e in result.errors.items())
+        n = m["check"]["observations"]
+        print(
+            f"  check: max abs error against the JAX policy {errors} (at most {TOLERANCE:g}), {n:,} observations"
+        )
     return 0
