@@ -18,6 +18,22 @@ from winjax.ppo import probes as P
 from winjax.ppo.driver import RunConfig, train
 
 ENV = P.ObsActionProbe(scale=0.5)
+
+# ``winjax train --set`` settings of a tiny run on the window env (C MuJoCo), shared by the command-line
+# tests so that the compilation cache serves one program to all of them.
+TINY_TRAIN = (
+    "ppo.num_envs=4",
+    "ppo.unroll_length=4",
+    "ppo.num_minibatches=1",
+    "ppo.num_epochs=1",
+    "ppo.policy_hidden=8",
+    "ppo.value_hidden=8",
+    "env.max_steps=6",
+    "env.nthread=1",
+    "run.eval_every=1",
+    "run.eval_episodes=2",
+    "ppo.demo_slot=0",
+)
 CONFIG = PPOConfig(
     num_envs=4,
     unroll_length=4,

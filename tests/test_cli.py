@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 
+import driver_runs as runs
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -213,19 +214,7 @@ def test_show_prints_the_resolved_settings(capsys):
     assert shown["ppo"]["unroll_length"] == 4000
 
 
-TINY = [
-    "ppo.num_envs=4",
-    "ppo.unroll_length=4",
-    "ppo.num_minibatches=1",
-    "ppo.num_epochs=1",
-    "ppo.policy_hidden=8",
-    "ppo.value_hidden=8",
-    "env.max_steps=6",
-    "env.nthread=1",
-    "run.eval_every=1",
-    "run.eval_episodes=2",
-    "ppo.demo_slot=0",
-]
+TINY = list(runs.TINY_TRAIN)
 
 
 def test_train_resume_and_eval_end_to_end(tmp_path, capsys, monkeypatch):

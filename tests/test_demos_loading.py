@@ -17,6 +17,7 @@ import os
 import shutil
 import tempfile
 
+import driver_runs as runs
 import jax
 import numpy as np
 import pytest
@@ -35,17 +36,7 @@ from winjax.ppo.presets import apply_overrides, preset
 from winjax.scene import SceneConfig
 
 # Settings of a tiny run: malformed demonstrations must stop it before anything is compiled.
-TINY = [
-    "ppo.num_envs=4",
-    "ppo.unroll_length=4",
-    "ppo.num_minibatches=1",
-    "ppo.num_epochs=1",
-    "ppo.policy_hidden=8",
-    "ppo.value_hidden=8",
-    "env.max_steps=6",
-    "env.nthread=1",
-    "ppo.demo_slot=4",
-]
+TINY = [s for s in runs.TINY_TRAIN if not s.startswith(("run.", "ppo.demo_slot"))] + ["ppo.demo_slot=4"]
 # No shrinking: each example is a few commands, and a failing one already names its mutation.
 FEW = settings(
     max_examples=20,

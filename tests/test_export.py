@@ -7,6 +7,7 @@ import os
 import shutil
 import sys
 
+import driver_runs as runs
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -24,20 +25,7 @@ from winjax.ppo.train import LearnerState
 ort = pytest.importorskip("onnxruntime")
 pytest.importorskip("jax2onnx")
 
-# test_cli's tiny run, so that the compilation cache serves its programs.
-TINY = [
-    "ppo.num_envs=4",
-    "ppo.unroll_length=4",
-    "ppo.num_minibatches=1",
-    "ppo.num_epochs=1",
-    "ppo.policy_hidden=8",
-    "ppo.value_hidden=8",
-    "env.max_steps=6",
-    "env.nthread=1",
-    "run.eval_every=1",
-    "run.eval_episodes=2",
-    "ppo.demo_slot=0",
-]
+TINY = list(runs.TINY_TRAIN)
 
 
 @pytest.fixture(scope="module")
