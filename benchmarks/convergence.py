@@ -1,7 +1,7 @@
 """Wall-clock to convergence (M1 against M2 over seeds, demonstrations and N, with peers).
 
 Usage: ``python benchmarks/convergence.py --preset shaped-cpu-quick`` (the same as ``winjax bench convergence``);
-``--help`` lists the options. See `winjax.bench.convergence` for what it measures and how.
+``--help`` lists the options. See `winjax.experiments` for what it measures and how.
 """
 
 import sys

@@ -6,15 +6,19 @@ import os
 import numpy as np
 import pytest
 
-from winjax.bench import cli, convergence, provenance
+from winjax import experiments
+from winjax.bench import cli, provenance
+from winjax.experiments import run as running
+from winjax.experiments.analysis import peer_ratio
+from winjax.experiments.report import report
 
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("conv")
     lines = []
-    p = convergence.preset("shaped-cpu-quick")
-    results = convergence.run(p, str(out), seed=0, progress=False, peers=True, log=lines.append)
+    p = experiments.preset("shaped-cpu-quick")
+    results = experiments.run_experiment(p, str(out), seed=0, progress=False, peers=True, log=lines.append)
     return p, results, out, lines
 
 
@@ -125,7 +129,7 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
         with open(paths[-1], "w") as f:
             json.dump(part, f)
     lines = []
-    merged = convergence.merge_results(paths, str(tmp_path / "merged"), log=lines.append)
+    merged = experiments.merge_results(paths, str(tmp_path / "merged"), log=lines.append)
     success = merged["analysis"]["settings"]["success"]
     assert success["M1"]["summary"]["n"] == 2 * p.seeds
     assert success["M2 d0 N2 recompute+dapg"]["summary"]["n"] == p.seeds
@@ -140,15 +144,15 @@ def test_results_of_split_runs_merge_into_one_analysis(quick, tmp_path):
     with open(tmp_path / "bad.json", "w") as f:
         json.dump(bad, f)
     with pytest.raises(ValueError, match="bad.json: criteria differs"):
-        convergence.merge_results([paths[0], str(tmp_path / "bad.json")], None, log=lines.append)
+        experiments.merge_results([paths[0], str(tmp_path / "bad.json")], None, log=lines.append)
     with open(tmp_path / "same_seed.json", "w") as f:
         json.dump(dict(json.load(open(paths[1])), base_seed=0), f)
     with pytest.raises(ValueError, match="same_seed.json: setting M1 with base seed 0 is also in"):
-        convergence.merge_results([paths[0], str(tmp_path / "same_seed.json")], None, log=lines.append)
+        experiments.merge_results([paths[0], str(tmp_path / "same_seed.json")], None, log=lines.append)
     with pytest.raises(ValueError, match="nope.json: not a readable"):
-        convergence.merge_results([paths[0], str(tmp_path / "nope.json")], None, log=lines.append)
+        experiments.merge_results([paths[0], str(tmp_path / "nope.json")], None, log=lines.append)
     with pytest.raises(ValueError, match="at least two"):
-        convergence.merge_results(paths[:1], None, log=lines.append)
+        experiments.merge_results(paths[:1], None, log=lines.append)
 
 
 def test_report_and_peers(quick):
@@ -170,7 +174,7 @@ def test_cli_help_lists_every_option(capsys):
     for flag in ("--preset", "--out", "--seeds", "--budget-updates", "--max-agents", "--no-peers", "--impl"):
         assert flag in text
     assert "default: shaped-cpu-quick" in text
-    assert tuple(convergence.PRESETS) == cli.PRESET_NAMES
+    assert tuple(experiments.PRESETS) == cli.PRESET_NAMES
 
 
 def test_cli_rejects_bad_values_in_one_line(capsys):
@@ -231,9 +235,9 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
 def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monkeypatch):
     timing = {"setting": "M1", "compile_s": 1.0, "warp_build_s": 0.0, "env_steps_per_s": 5.0}
     timing["time_to_success"] = {"reached": False}
-    monkeypatch.setattr(convergence, "run_solo", lambda p, seed, progress, log: dict(timing, seed=seed))
+    monkeypatch.setattr(running, "run_solo", lambda p, seed, progress, log: dict(timing, seed=seed))
     lines = []
-    convergence.run_solo_only(convergence.preset("shaped-cpu-quick"), str(tmp_path), seed=7, log=lines.append)
+    experiments.run_solo_only(experiments.preset("shaped-cpu-quick"), str(tmp_path), seed=7, log=lines.append)
     with open(tmp_path / "convergence_shaped-cpu-quick_solo.json") as f:
         saved = json.load(f)
     assert saved["solo"]["seed"] == 7 and saved["base_seed"] == 7
@@ -248,17 +252,17 @@ def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monk
 def test_solo_only_with_brax_compares_the_two(tmp_path, monkeypatch):
     timing = {"setting": "M1", "compile_s": 1.0, "warp_build_s": 0.0, "env_steps_per_s": 5.0}
     timing["time_to_success"] = {"reached": True, "wall_s_with_compile": 4.0}
-    monkeypatch.setattr(convergence, "run_solo", lambda p, seed, progress, log: timing)
+    monkeypatch.setattr(running, "run_solo", lambda p, seed, progress, log: timing)
     seen = {}
 
     def fake_brax(p, env, log):
         seen["envs"] = env.config
         return {"time_to_success": {"wall_s_with_compile": 10.0}, "env_steps_per_s": 2.0}
 
-    monkeypatch.setattr(convergence, "run_brax", fake_brax)
+    monkeypatch.setattr(running, "run_brax", fake_brax)
     lines = []
-    p = convergence.preset("shaped-cpu-quick")
-    convergence.run_solo_only(p, str(tmp_path), seed=0, log=lines.append, brax=True)
+    p = experiments.preset("shaped-cpu-quick")
+    experiments.run_solo_only(p, str(tmp_path), seed=0, log=lines.append, brax=True)
     with open(tmp_path / "convergence_shaped-cpu-quick_solo_brax.json") as f:
         saved = json.load(f)
     assert saved["peer_ratios"]["brax"]["ratio"] == pytest.approx(2.5)
@@ -269,42 +273,44 @@ def test_solo_only_with_brax_compares_the_two(tmp_path, monkeypatch):
 def test_report_of_a_saved_file_whole_or_partial(quick, tmp_path):
     _, _, out, lines = quick
     whole = os.path.join(out, "convergence_shaped-cpu-quick.json")
-    assert convergence.report_file(whole) == lines[-1]
+    assert experiments.report_file(whole) == lines[-1]
     with open(whole) as f:
         saved = json.load(f)
     cut = {k: v for k, v in saved.items() if k not in ("winjax", "curves")}
     with open(tmp_path / "cut.json", "w") as f:
         json.dump(dict(cut, settings_done=["M1"]), f)
-    text = convergence.report_file(str(tmp_path / "cut.json"))
+    text = experiments.report_file(str(tmp_path / "cut.json"))
     assert "partial results: settings done 1" in text and "M2 d0 N2 recompute+dapg" in text
     with open(tmp_path / "empty.json", "w") as f:
         json.dump({"preset": "shaped-cpu-quick"}, f)
     with pytest.raises(ValueError, match="empty.json: no 'device' field"):
-        convergence.report_file(str(tmp_path / "empty.json"))
+        experiments.report_file(str(tmp_path / "empty.json"))
 
 
 def test_peer_ratio_on_synthetic_results():
     agent = {"setting": "M1", "seed": 3, "times": {"success": {"reached": True, "wall_s_with_compile": 20.0}}}
     r = {"base_seed": 3, "agents": [agent], "brax": {"time_to_success": {"wall_s_with_compile": 50.0}}}
-    got = convergence.peer_ratio(r, "brax")
+    got = peer_ratio(r, "brax")
     assert got["ratio"] == pytest.approx(2.5) and not got["lower_bound"] and "M1 seed 3" in got["text"]
     # The lone agent's time wins over the group's M1 agent where it reached the threshold.
     r["solo"] = {"time_to_success": {"reached": True, "wall_s_with_compile": 10.0}}
-    assert convergence.peer_ratio(r, "brax")["ratio"] == pytest.approx(5.0)
+    assert peer_ratio(r, "brax")["ratio"] == pytest.approx(5.0)
     # A peer censored at its budget gives a lower bound; PyBullet's time is its training time.
     r["pybullet"] = {"time_to_success": None, "wall_s": 900.0}
-    got = convergence.peer_ratio(r, "pybullet")
+    got = peer_ratio(r, "pybullet")
     assert got["ratio"] == pytest.approx(90.0) and got["lower_bound"] and "at least" in got["text"]
-    assert convergence.peer_ratio({**r, "brax": {"skipped": "no brax"}}, "brax") is None
+    assert peer_ratio({**r, "brax": {"skipped": "no brax"}}, "brax") is None
     never = {"setting": "M1", "seed": 3, "times": {"success": {"reached": False}}}
-    assert convergence.peer_ratio({"base_seed": 3, "agents": [never], "brax": r["brax"]}, "brax") is None
+    assert peer_ratio({"base_seed": 3, "agents": [never], "brax": r["brax"]}, "brax") is None
 
 
 @pytest.fixture(scope="module")
 def paper_task(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_task")
-    p = convergence.preset("paper-task-cpu")
-    results = convergence.run(p, str(out), seed=0, progress=False, peers=False, log=lambda line: None)
+    p = experiments.preset("paper-task-cpu")
+    results = experiments.run_experiment(
+        p, str(out), seed=0, progress=False, peers=False, log=lambda line: None
+    )
     return p, results, out
 
 
@@ -330,5 +336,5 @@ def test_paper_task_cpu_records_the_curriculum(paper_task):
         assert all(0.0 <= q <= 1.0 for q in d["frontier_q50"])
         assert d["probability"][0] == pytest.approx(0.9)  # reset_fraction while moving back
     assert os.path.getsize(os.path.join(out, "convergence_paper-task-cpu_curriculum.png")) > 10_000
-    text = convergence.report(p, r)
+    text = report(p, r)
     assert "reverse-then-forward curriculum" in text and "M2 d1 N4 reset" in text

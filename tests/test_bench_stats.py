@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from winjax.bench import stats
+from winjax.experiments import stats
 
 
 def test_first_sustained_needs_patience_consecutive_evals():

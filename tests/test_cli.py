@@ -47,7 +47,7 @@ def test_presets_and_typed_overrides():
 def test_one_namespace_of_preset_names():
     import winjax
     from winjax import configs
-    from winjax.bench.convergence import ConvergencePreset
+    from winjax.experiments import ConvergencePreset
     from winjax.ppo.presets import Preset
 
     kinds = configs.names()  # raises where a name means two things

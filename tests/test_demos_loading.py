@@ -486,6 +486,6 @@ def test_the_old_names_are_thin_aliases(tiny_run, tmp_path):
     with pytest.warns(DeprecationWarning), pytest.raises(DemoError, match="--allow-unvalidated"):
         load_demo_set(path, env, p.ppo, p.hp)
     assert winjax.demos.load_demos is winjax.load_demos
-    from winjax.bench import convergence
+    from winjax.experiments import run
 
-    assert not hasattr(convergence, "load_demos")  # its one converter is winjax.load_demos
+    assert not hasattr(run, "load_demos")  # its one converter is winjax.load_demos

@@ -24,7 +24,12 @@ LAYERS = (
     ),
     ("env", ("winjax.env", "winjax.viz")),
     ("demos and ppo", ("winjax.demos", "winjax.ppo")),
-    ("experiments, benchmarks and peers", ("winjax.experiments", "winjax.bench", "winjax.peers")),
+    # The result schema imports nothing of winjax: the experiments and the peers write through it.
+    (
+        "experiments, peers and the result schema",
+        ("winjax.experiments", "winjax.peers", "winjax.bench.provenance"),
+    ),
+    ("benchmarks", ("winjax.bench",)),
     ("cli", ("winjax.cli", "winjax.train_cli", "winjax.__main__", "winjax")),
 )
 # (importing module, imported module): upward imports still to be removed. Keep it short.

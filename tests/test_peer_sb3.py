@@ -8,7 +8,10 @@ import sys
 
 import pytest
 
-from winjax.bench import convergence
+from winjax import experiments
+from winjax.experiments.analysis import peer_ratio
+from winjax.experiments.report import report
+from winjax.experiments.run import run_sb3_peer
 from winjax.peers import sb3 as sb3_peer
 
 
@@ -37,9 +40,9 @@ def test_sb3_trains_on_winjax_physics_and_keeps_the_pybullet_peers_record():
 
 def test_the_benchmark_reports_the_third_peer_or_why_it_was_skipped(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # as without the peers extra
-    p = convergence.preset("shaped-cpu-peers")
+    p = experiments.preset("shaped-cpu-peers")
     assert p.pybullet_budget_s  # the CPU report runs the SB3 peers
-    skipped = convergence.run_sb3_winjax(p, log=lambda _: None)
+    skipped = run_sb3_peer(p, "sb3", log=lambda _: None)
     assert "pip install 'winjax[peers]'" in skipped["skipped"]
     results = {
         "device": "CPU",
@@ -53,8 +56,8 @@ def test_the_benchmark_reports_the_third_peer_or_why_it_was_skipped(monkeypatch)
         "pybullet": {"skipped": "no pybullet"},
         "sb3_winjax": {"env_steps_per_s": 450.0, "time_to_success": None, "wall_s": 600.0},
     }
-    text = convergence.report(p, results)
+    text = report(p, results)
     assert "pybullet: skipped: no pybullet" in text
     assert "sb3_winjax: 450 env steps/s, time to success: never" in text
-    ratio = convergence.peer_ratio(results, "sb3_winjax")
+    ratio = peer_ratio(results, "sb3_winjax")
     assert ratio["lower_bound"] and ratio["ratio"] == pytest.approx(20.0)

@@ -1,7 +1,7 @@
 """One namespace of named set-ups: `get_config(name)` for `winjax train`, the benchmarks and the notebooks.
 
 Training presets (`winjax.ppo.presets`: a `Preset` of env, PPO, hyperparameters and run) and experiment
-presets (`winjax.bench.convergence`: a `ConvergencePreset`, a training set-up with its axes of seeds,
+presets (`winjax.experiments.spec`: a `ConvergencePreset`, a training set-up with its axes of seeds,
 demonstrations, N values and strategies) share it, and no name means two things. Set-ups on the
 shaped task say ``shaped`` in their names; ``paper`` is the paper's batch shape, ``paper-task*`` the
 paper's own task.
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 
 def _registries() -> dict[str, dict]:
-    from winjax.bench import convergence
+    from winjax.experiments import spec
     from winjax.ppo import presets
 
-    return {"training": presets.PRESETS, "experiment": convergence.PRESETS}
+    return {"training": presets.PRESETS, "experiment": spec.PRESETS}
 
 
 def names() -> dict[str, str]:

@@ -1,7 +1,7 @@
 """The benchmarks, importable: ``winjax bench ...`` and the thin scripts in ``benchmarks/`` run them.
 
-* `winjax.bench.convergence`: wall-clock to convergence, M1 against M2 over seeds (with `stats`,
-  `plots` and its command line `winjax.bench.cli`);
+* `winjax.bench.cli`: ``winjax bench convergence``, the command line of the experiment
+  (`winjax.experiments`: wall-clock to convergence, M1 against M2 over seeds);
 * `winjax.bench.env_throughput`, `winjax.bench.train_throughput`, `winjax.bench.eval_cost`: speed
   beside bare MuJoCo and brax;
 * `winjax.bench.scaling`: several devices of one host;

@@ -47,10 +47,10 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from winjax.bench.convergence import warp_sized_for, write_json
-    from winjax.bench.provenance import stamp
+    from winjax.bench.provenance import stamp, write_result
     from winjax.env import EnvConfig, make_env, step
     from winjax.env.scripted import joint_waypoints, waypoint_actions
+    from winjax.experiments.run import warp_sized_for
     from winjax.scene import SceneConfig
 
     names = [b.strip() for b in args.backends.split(",") if b.strip()]
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
             )
         rows[name] = row
         print(name, row, flush=True)
-    write_json(
+    write_result(
         args.out,
         dict(
             **stamp("backend_agreement"),

@@ -1,5 +1,6 @@
-"""``winjax bench convergence`` (and ``benchmarks/convergence.py``): the parser imports nothing heavy, so
-JAX starts only after `winjax.runtime.prepare_jax_runtime` has set its flags."""
+"""``winjax bench convergence`` (and ``benchmarks/convergence.py``), the command line of `winjax.experiments`:
+the parser starts no JAX backend, so JAX starts only after `winjax.runtime.prepare_jax_runtime` has set its
+flags."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ import argparse
 import dataclasses
 import sys
 
-from winjax.bench.convergence import PRESETS
 from winjax.bench.provenance import RUNS_DIR
+from winjax.experiments.spec import PRESETS, preset
 from winjax.runtime import enable_compilation_cache
 
 PRESET_NAMES = tuple(PRESETS)
@@ -141,8 +142,6 @@ def _n_values(text: str, p) -> tuple[int, ...]:
 
 def resolve(args):
     """The preset with the command line's changes (each checked, naming the flag)."""
-    from winjax.bench.convergence import preset
-
     p = preset(args.preset)
     changes = {}
     if _at_least("seeds", args.seeds, 1) is not None:
@@ -189,7 +188,7 @@ def resolve(args):
 
 
 def cmd_convergence(args) -> int:
-    from winjax.bench.convergence import merge_results, report_file, run, run_solo_only
+    from winjax.experiments import merge_results, report_file, run_experiment, run_solo_only
 
     def log(line: str) -> None:
         # Progress lines to stderr; the report to stdout.
@@ -211,7 +210,9 @@ def cmd_convergence(args) -> int:
         progress = not args.no_progress
         run_solo_only(p, args.out, seed=args.seed, progress=progress, log=log, brax=args.with_brax)
         return 0
-    run(p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log)
+    run_experiment(
+        p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log
+    )
     return 0
 
 

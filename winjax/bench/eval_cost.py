@@ -64,8 +64,8 @@ def call_by_call(compiled, args, steps: int, calls: int) -> dict:
 
 
 def measure(p, graph_mode: str | None, agents: int, episodes: int, steps: int, reps: int, calls: int) -> dict:
-    from winjax.bench.convergence import bundled_demo_set, warp_sized_for
     from winjax.env import core, make_env
+    from winjax.experiments.run import bundled_demo_set, warp_sized_for
     from winjax.ppo import make_ppo
     from winjax.ppo.demo import demo_start_state
     from winjax.ppo.evaluation import _evaluate
@@ -163,7 +163,7 @@ def main(argv=None):
     )
     ap.add_argument("--out", default=os.path.join("runs", "eval_cost.json"), help="JSON results path")
     args = ap.parse_args(argv)
-    from winjax.bench.convergence import preset
+    from winjax.experiments.spec import preset
     from winjax.runtime import prepare_jax_runtime
 
     prepare_jax_runtime()

@@ -154,20 +154,20 @@ def check(result: dict, where: str = "result") -> None:
         raise ValueError(f"{where}: versions must map package names to versions, python included")
 
 
-def _plain(x):
+def plain(x):
     """NumPy values as Python ones, dataclasses as dicts, NaN and inf as None (valid JSON everywhere)."""
     import dataclasses
 
     if isinstance(x, float):
         return x if math.isfinite(x) else None
     if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
+        return {str(k): plain(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
+        return [plain(v) for v in x]
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return _plain(dataclasses.asdict(x))
+        return plain(dataclasses.asdict(x))
     if hasattr(x, "tolist"):  # NumPy arrays and scalars
-        return _plain(x.tolist())
+        return plain(x.tolist())
     if x is None or isinstance(x, bool | int | str):
         return x
     return str(x)
@@ -182,7 +182,7 @@ def write_result(path: str, result: dict) -> str:
     check(result, path)
     ordered = {k: result[k] for k in PROVENANCE_KEYS}
     ordered.update((k, v) for k, v in result.items() if k not in ordered)
-    text = json.dumps(_plain(ordered), indent=1, allow_nan=False)
+    text = json.dumps(plain(ordered), indent=1, allow_nan=False)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = f"{path}.tmp-{os.getpid()}"
     try:

@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 from winjax.bench import provenance
-from winjax.bench.convergence import warp_sized_for
+from winjax.experiments.run import warp_sized_for
 
 MODES = ("strong", "weak", "seeds")
 TINY = (

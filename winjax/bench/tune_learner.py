@@ -68,11 +68,12 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from winjax.bench.convergence import eval_curves, warp_sized_for, write_json
-    from winjax.bench.provenance import device_name, stamp
-    from winjax.bench.stats import first_sustained
+    from winjax.bench.provenance import device_name, stamp, write_result
     from winjax.env import make_env
     from winjax.env.config import EnvConfig
+    from winjax.experiments.curves import eval_curves
+    from winjax.experiments.run import warp_sized_for
+    from winjax.experiments.stats import first_sustained
     from winjax.ppo import driver
     from winjax.ppo.config import HParams, PPOConfig
     from winjax.ppo.run_config import RunConfig
@@ -170,14 +171,14 @@ def main(argv=None) -> int:
         for j, (hit, a) in enumerate(zip(r["updates_to_success"], r["final_approach"], strict=True)):
             if hit is None:
                 print(f"  seed {j} never reached it; its final policy's closest approach: {a}")
-    write_json(
+    write_result(
         args.out,
         dict(
             **stamp("tune_learner"),
             config=dict(
                 vars(args),
                 env_steps_per_update=steps_per_update,
-                env=env_cfg,  # write_json writes a dataclass as its dict
+                env=env_cfg,  # written as its dict
             ),
             eval_updates=updates,
             compile_s=res.compile_s,

@@ -20,8 +20,8 @@ from brax.envs.base import State as BraxState
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as brax_ppo
 
-from winjax.bench import stats
 from winjax.env import core
+from winjax.experiments import stats
 from winjax.ppo.networks import ACTIVATIONS, HIDDEN_INIT_SCALE, MEAN_INIT_SCALE
 
 

@@ -103,7 +103,7 @@ def peer_env_config(max_steps: int, scene=None):
 
 
 def main(argv=None) -> dict:
-    from winjax.bench.convergence import _finite, write_json
+    from winjax.bench.provenance import write_result
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget-s", type=float, default=600.0, help="training seconds (evals excluded)")
@@ -145,7 +145,7 @@ def main(argv=None) -> dict:
         f"collision {last['collision_rate']:.2f}, return {last['mean_return']:+.3f}"
     )
     if args.out:
-        write_json(args.out, _finite(res))
+        write_result(args.out, res)
         print(f"  wrote {args.out}")
     return res
 

@@ -1,0 +1,141 @@
+"""The curves of a run: each group's evals as arrays, the mean curve of every setting with its band, M1
+against the clock (what the peers are drawn against), the learner's demo-row diagnostics and the
+curriculum's frontier. A run is `winjax.experiments.run.run_winjax`'s dict."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from winjax.experiments import stats
+from winjax.experiments.spec import ConvergencePreset
+
+
+def eval_curves(evals: list[dict], agents: int) -> dict[str, np.ndarray]:
+    """Eval rows into arrays ``[agents, evals]`` per metric (plus the update of each eval)."""
+    updates = sorted({r["update"] for r in evals})
+    index = {u: i for i, u in enumerate(updates)}
+    out = {"update": np.asarray(updates, np.int64)}
+    for key in ("success_rate", "task_return", "episode_return", "pickup_rate", "collision_rate"):
+        arr = np.full((agents, len(updates)), np.nan)
+        for r in evals:
+            v = r.get(key)
+            arr[r["seed"], index[r["update"]]] = np.nan if v is None else v
+        out[key] = arr
+    return out
+
+
+def m1_wall_curve(w: dict, steps_per_update: int) -> dict | None:
+    """M1's mean eval success rate against its group's clock (compile included) and env steps: the
+    curve the peers' are drawn against. Every agent of a group shares its clock."""
+    for g in w["groups"]:
+        rows = [r for r, a in enumerate(g["agents"]) if w["agents"][a][0].demo is None]
+        if rows and len(g["clock_s"]):
+            success = np.asarray(g["curves"]["success_rate"], float)[rows]
+            n = min(success.shape[1], len(g["clock_s"]))
+            return {
+                "env_steps": (np.asarray(g["curves"]["update"][:n]) * steps_per_update).tolist(),
+                "wall_s_with_compile": (np.asarray(g["clock_s"][:n]) + g["compile_s"]).tolist(),
+                "success_rate": np.nanmean(success[:, :n], axis=0).tolist(),
+                "agents": len(rows),
+            }
+    return None
+
+
+def setting_curves(w: dict, p: ConvergencePreset) -> dict:
+    """Per setting: mean success rate and task return over seeds with 95 % bands, against env steps.
+
+    Groups stop at the threshold; their last eval is carried forward to the budget so every seed
+    contributes at every point.
+    """
+    n_points = p.budget_updates // p.criteria.eval_every
+    grid = (np.arange(1, n_points + 1) * p.criteria.eval_every).astype(int)
+    per_agent = {}
+    for g in w["groups"]:
+        upd = g["curves"]["update"]
+        for row, agent in enumerate(g["agents"]):
+            vals = {}
+            for key in ("success_rate", "task_return"):
+                y = g["curves"][key][row]
+                idx = np.searchsorted(upd, grid, side="right") - 1
+                vals[key] = (
+                    np.where(idx >= 0, y[np.clip(idx, 0, len(y) - 1)], np.nan) if len(y) else grid * np.nan
+                )
+            per_agent[agent] = vals
+    out = {
+        "updates": grid.tolist(),
+        "env_steps": (grid * p.ppo.env_steps_per_update).tolist(),
+        "settings": {},
+    }
+    for s in w["settings"]:
+        ids = [i for i, (st, _) in enumerate(w["agents"]) if st == s]
+        entry = {}
+        for key in ("success_rate", "task_return"):
+            arr = np.stack([per_agent[i][key] for i in ids])
+            mean, lo, hi = stats.mean_band(arr)
+            entry[key] = {"mean": mean.tolist(), "low": lo.tolist(), "high": hi.tolist()}
+        out["settings"][s.name] = entry
+    return out
+
+
+_DEMO_KEYS = (
+    "demo_ratio",
+    "demo_clip_frac",
+    "demo_abs_adv",
+    "demo_abs_adv_raw",
+    "demo_adv_mean",
+    "demo_adv_raw_mean",
+    "demo_ratio_q10",
+    "demo_ratio_q50",
+    "demo_ratio_q90",
+    "demo_clip_frac_start",
+    "demo_grad_share",
+)
+
+
+def demo_diagnostics(w: dict) -> dict:
+    """Per setting: the learner's demo-row statistics over the updates where demos were active."""
+    out = {}
+    for g in w["groups"]:
+        for r in g["update_rows"]:
+            if not r.get("demo_active"):
+                continue
+            setting, _ = w["agents"][g["agents"][r["seed"]]]
+            d = out.setdefault(setting.name, {k: [] for k in _DEMO_KEYS} | {"update": []})
+            d["update"].append(r["update"])
+            for k in _DEMO_KEYS:
+                d[k].append(r.get(k))
+    return out
+
+
+def curriculum(w: dict) -> dict:
+    """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
+    of the demo walked back (median and quartiles), success from the frontier, the share of the
+    seeds in the forward phase, and p_k. Empty without the strategy."""
+    lengths = w.get("demo_starts")
+    rows: dict[str, dict[int, list[dict]]] = {}
+    for g in w["groups"]:
+        for r in g["update_rows"]:
+            setting, _ = w["agents"][g["agents"][r["seed"]]]
+            if setting.demo is None or "reset" not in setting.strategy.split("+"):
+                continue
+            rows.setdefault(setting.name, {}).setdefault(r["update"], []).append(r)
+    out = {}
+    for name, by_update in rows.items():
+        demo = next(s.demo for s in w["settings"] if s.name == name)
+        span = max(int(lengths[demo]) - 1, 1) if lengths is not None else None
+        d = {k: [] for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")}
+        d |= {"forward_share": [], "probability": [], "demo_steps": span}
+        for u in sorted(by_update):
+            rs = by_update[u]
+            back = np.asarray([r.get("reset_back") or 0 for r in rs], float)
+            frac = np.minimum(back / span, 1.0) if span else back
+            q = np.quantile(frac, [0.25, 0.5, 0.75])
+            d["update"].append(u)
+            d["frontier_q25"].append(float(q[0]))
+            d["frontier_q50"].append(float(q[1]))
+            d["frontier_q75"].append(float(q[2]))
+            d["frontier_rate"].append(float(np.mean([r.get("reset_frontier_rate") or 0.0 for r in rs])))
+            d["forward_share"].append(float(np.mean([(r.get("reset_forward") or -1) >= 0 for r in rs])))
+            d["probability"].append(float(np.mean([r.get("reset_probability") or 0.0 for r in rs])))
+        out[name] = d
+    return out

@@ -1,0 +1,119 @@
+"""The text report of a results dict, or of a results file (whole, or partial from a cut run)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from winjax.experiments import record
+from winjax.experiments.analysis import PEERS, peer_ratio
+from winjax.experiments.spec import ConvergencePreset, as_ran
+
+
+def _num(v, spec: str) -> str:
+    """``v`` formatted, or ``-`` where there is no number (NaN, stored as None in the JSON)."""
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def _f2(v) -> str:
+    return _num(v, ".2f")
+
+
+def _fmt_ci(x: dict, key: str) -> str:
+    """``value [low, high]``; one run has no interval."""
+    lo, hi = x[key + "_ci"]
+    return f"{_num(x[key], ',.0f')} [{_num(lo, ',.0f')}, {_num(hi, ',.0f')}]"
+
+
+def _ratio(sp: dict, width: int) -> str:
+    return f"{_f2(sp['ratio']):>{width}} [{_f2(sp['ci'][0])}, {_f2(sp['ci'][1])}]"
+
+
+def report(p: ConvergencePreset, results: dict) -> str:
+    lines = [f"# convergence {p.name} on {results['device']} ({results['date']})"]
+    a = results["analysis"]
+    for crit, per in a["settings"].items():
+        lines.append(f"\n## time to threshold '{crit}' in {a['unit']} (IQM / median with 95% CI; censored)")
+        lines.append(
+            f"{'setting':<26} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
+        )
+        for setting, e in per.items():
+            s = e["summary"]
+            row = f"{setting:<26} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
+            if "speedup_iqm" in e:
+                row += f" {_ratio(e['speedup_iqm'], 6)} {_f2(e['p_improvement']['p']):>8}  {e['verdict']}"
+            lines.append(row)
+        if a["verdicts"].get(crit):
+            lines.append(f"verdicts over seeds: {a['verdicts'][crit]}")
+        strat = a.get("strategies", {}).get(crit, {})
+        if len({k.rsplit(" N", 1)[0] for k in strat}) > 1:
+            lines.append("strategies (M2 runs pooled over demonstrations; speed-up = IQM ratio, 95% CI):")
+            for k, e in strat.items():
+                row = f"  {k:<24} vs M1 {_ratio(e['vs_M1'], 5)}"
+                if "vs_paper" in e:
+                    row += f"  vs paper {_ratio(e['vs_paper'], 5)}"
+                lines.append(row + f"  per demo vs M1 {e['counts_vs_M1']}")
+        if crit in a.get("seed0", {}):
+            lines.append(f"the paper's one-seed protocol (seed 0): {a['seed0'][crit]['counts']}")
+    if results.get("curriculum"):
+        lines.append("\n## the reverse-then-forward curriculum (median over seeds)")
+        lines += curriculum_lines(results["curriculum"])
+    if "winjax" not in results:  # a partial file: the run was cut before its last group ended
+        lines.append(f"\npartial results: settings done {len(results.get('settings_done', []))}")
+        return "\n".join(lines)
+    w = results["winjax"]
+    lines.append(
+        f"\nwinjax: {w['agents']} agents in {w['groups_run']} group(s) of one program, compile {w['compile_s']:.1f}s, "
+        f"run {w['run_s']:.1f}s, {w['env_steps_per_s']:,.0f} env steps/s (all agents, learning included)"
+        + (f"; MJX Warp kernel build {w['warp_build_s']:.1f}s before it" if w.get("warp_build_s") else "")
+    )
+    if "solo" in results:
+        lines.append(solo_line(results["solo"]))
+    for peer in PEERS:
+        if peer in results:
+            r = results[peer]
+            if "skipped" in r:
+                lines.append(f"{peer}: skipped: {r['skipped']}")
+            else:
+                rate = r.get("env_steps_per_s") or math.nan
+                when = r.get("time_to_success") or "never (censored at the budget)"
+                lines.append(f"{peer}: {rate:,.0f} env steps/s, time to success: {when}")
+                ratio = peer_ratio(results, peer)
+                if ratio:
+                    lines.append(f"  {ratio['text']}")
+    return "\n".join(lines)
+
+
+def solo_line(s: dict) -> str:
+    return (
+        f"solo agent ({s['setting']}): compile {s['compile_s']:.1f}s, kernel build "
+        f"{s.get('warp_build_s') or 0:.1f}s, {s['env_steps_per_s']:,.0f} env steps/s; success after "
+        f"{s['time_to_success']}"
+    )
+
+
+def curriculum_lines(curriculum: dict) -> list[str]:
+    """The report's view of the curriculum: when the median seed's frontier reached the demo's first
+    state, and when half the seeds had begun the forward phase."""
+    lines = []
+    for name, d in sorted(curriculum.items()):
+        u = np.asarray(d["update"])
+        reached = u[np.asarray(d["frontier_q50"]) >= 1.0]
+        forward = u[np.asarray(d["forward_share"]) >= 0.5]
+        at = lambda x: f"update {int(x[0])}" if len(x) else "never"  # noqa: E731
+        last = d["frontier_q50"][-1] if d["frontier_q50"] else 0.0
+        lines.append(
+            f"  {name:<26} frontier at the demo's start: {at(reached)}; forward phase (half the seeds): "
+            f"{at(forward)}; median frontier at the end {last:.0%} of the demo"
+        )
+    return lines
+
+
+def report_file(path: str) -> str:
+    """The report of a results file, whole or partial (its preset's strategies as the file ran them)."""
+    results = record.load(path)
+    for key in ("preset", "device", "date", "analysis", "agents"):
+        if not results.get(key):
+            raise ValueError(f"{path}: no {key!r} field: not a convergence result with an analysis")
+    return report(as_ran(results["preset"], results["agents"]), results)

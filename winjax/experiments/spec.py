@@ -1,0 +1,449 @@
+"""What an experiment runs: the criteria fixed before it, the settings it compares, and the named presets.
+
+A `ConvergencePreset` is a training preset (`winjax.ppo.presets`: env, learner, hyperparameters) with the
+experiment's axes: seeds, demonstrations, N values and strategies, the criteria and the budget. The
+catalogue builds each from a training preset (`compose`) and states only what differs from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+from winjax.env.config import EnvConfig
+from winjax.ppo import presets as training
+from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.run_config import RunConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Criteria:
+    """Convergence criteria, fixed before a run and written into its results.
+
+    Attributes:
+        eval_every: K, updates between evaluations.
+        eval_episodes: fixed start states of every evaluation (the same for all agents).
+        eval_steps: eval horizon (None: the env's ``max_steps``).
+        patience: M, consecutive evaluations a criterion must hold for.
+        success_rate: the success threshold (fraction of eval episodes installed, ``>=``).
+        task_returns: the paper's thresholds on the mean task return (unshaped reward, ``>``).
+    """
+
+    eval_every: int = 10
+    eval_episodes: int = 32
+    eval_steps: int | None = None
+    patience: int = 3
+    success_rate: float = 0.9
+    task_returns: tuple[float, ...] = (0.0, 2.97)
+
+    def __post_init__(self):
+        for name in ("eval_every", "eval_episodes", "patience"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"Criteria.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 < self.success_rate <= 1.0:
+            raise ValueError(f"Criteria.success_rate must lie in (0, 1], got {self.success_rate}")
+
+    def thresholds(self) -> list[dict]:
+        """Each criterion as ``{name, metric, threshold, strict}``; the first is the primary one."""
+        rows = [
+            {"name": "success", "metric": "success_rate", "threshold": self.success_rate, "strict": False}
+        ]
+        rows += [
+            {"name": f"return>{r:g}", "metric": "task_return", "threshold": r, "strict": True}
+            for r in self.task_returns
+        ]
+        return rows
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """One arm of the experiment: M1 (``demo`` None) or M2 with demonstration ``demo``, N updates and a
+    demo strategy (`winjax.ppo.demo.STRATEGIES`; ``paper`` is the paper's method)."""
+
+    demo: int | None
+    n: int
+    strategy: str = "paper"
+
+    @property
+    def name(self) -> str:
+        if self.demo is None:
+            return "M1"
+        tail = "" if self.strategy == "paper" else f" {self.strategy}"
+        return f"M2 d{self.demo} N{self.n}{tail}"
+
+
+@dataclasses.dataclass(frozen=True)
+class ConvergencePreset:
+    """A complete, frozen benchmark set-up.
+
+    Attributes:
+        seeds: runs per setting.
+        demos: bundled demonstrations used (indices); empty: M1 only.
+        n_values: N values swept for every demonstration.
+        budget_updates: updates per agent at most (time to threshold is censored here).
+        budget_minutes: wall-clock limit per group (None: none); agents stopped by it are censored at
+            the update they reached.
+        max_agents: agents per compiled program (a group).
+        solo: also train one agent (``solo_setting``) alone, for the single-agent time to threshold.
+        solo_ppo: the solo agent's learner (None: ``ppo``); a lone agent leaves a GPU idle at the
+            group's batch, so it gets a wider one.
+        brax: run brax's PPO on the same env with the lone agent's learner (``solo_ppo`` or ``ppo``), for
+            ``brax_budget_updates`` updates.
+        pybullet_budget_s: train each SB3 peer (PyBullet + SB3, SB3 on winjax's physics) this long (None: not run).
+        paper_seed0: also report the paper's one-seed protocol (seed 0 of each setting).
+        strategies: demo strategies compared, all in one compiled program (`union_strategy`); M1's
+            setting is labelled with the first.
+        strategy_n: ``(strategy, N)`` pairs: a strategy that runs at its own N instead of
+            ``n_values`` (a curriculum runs for as long as it needs, not for the paper's 20 updates).
+    """
+
+    name: str
+    description: str
+    env: EnvConfig
+    ppo: PPOConfig
+    hp: HParams
+    criteria: Criteria
+    seeds: int
+    demos: tuple[int, ...]
+    n_values: tuple[int, ...]
+    budget_updates: int
+    budget_minutes: float | None = None
+    max_agents: int = 64
+    solo: bool = True
+    solo_setting: Setting = Setting(None, 0)
+    solo_ppo: PPOConfig | None = None
+    brax: bool = True
+    brax_budget_updates: int | None = None
+    pybullet_budget_s: float | None = None
+    paper_seed0: bool = False
+    strategies: tuple[str, ...] = ("paper",)
+    strategy_n: tuple[tuple[str, int], ...] = ()
+
+    def settings(self) -> list[Setting]:
+        own = dict(self.strategy_n)
+        out = [Setting(None, 0, self.strategies[0])]
+        for st in self.strategies:
+            ns = (own[st],) if st in own else self.n_values
+            out += [Setting(d, n, st) for d in self.demos for n in ns]
+        return out
+
+    @property
+    def agents(self) -> int:
+        return self.seeds * len(self.settings())
+
+    def run_config(self, seed: int, agents: int) -> RunConfig:
+        """The driver's `RunConfig` for one group of ``agents`` agents from base seed ``seed``."""
+        c = self.criteria
+        return RunConfig(
+            seed=seed,
+            seeds=agents,
+            eval_every=c.eval_every,
+            eval_episodes=c.eval_episodes,
+            eval_steps=c.eval_steps,
+            success_threshold=c.success_rate,
+            patience=c.patience,
+            budget_updates=self.budget_updates,
+            budget_minutes=self.budget_minutes,
+        )
+
+
+def compose(
+    base: training.Preset,
+    name: str,
+    description: str,
+    criteria: Criteria,
+    *,
+    env: dict | None = None,
+    ppo: dict | None = None,
+    hp: dict | None = None,
+    **axes,
+) -> ConvergencePreset:
+    """The training preset ``base`` as an experiment: its env, learner and hyperparameters with the
+    field changes ``env``, ``ppo`` and ``hp`` (dicts), under ``criteria`` and with ``axes`` (the other
+    `ConvergencePreset` fields); the budget is the learner's ``num_updates``."""
+    learner = dataclasses.replace(base.ppo, **(ppo or {}))
+    return ConvergencePreset(
+        name,
+        description,
+        dataclasses.replace(base.env, **(env or {})),
+        learner,
+        base.hp.replace(**(hp or {})),
+        criteria,
+        budget_updates=learner.num_updates,
+        **axes,
+    )
+
+
+# The CI-sized learner: 8 envs x 8 steps an update, 2 minibatches x 2 epochs, 4 updates.
+_TINY = dict(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2, num_updates=4, demo_slot=16)
+# The quick preset with 128 envs, the batch that reached the threshold in ~250 updates: the shaped task's
+# learner on a CPU and on a GPU.
+_SHAPED = dict(num_envs=128, num_updates=400)
+_SHAPED_CRITERIA = Criteria(eval_every=10, eval_episodes=32, patience=2)
+
+
+def _cpu_quick() -> ConvergencePreset:
+    # Exercises the whole pipeline in about two minutes on a 2-core CPU (run in CI); converges nothing.
+    return compose(
+        training.preset("quick"),
+        "shaped-cpu-quick",
+        "the whole pipeline in minutes on a 2-core CPU (2 seeds x {M1, 2 demos x 2 strategies} x N 2; "
+        "no convergence)",
+        Criteria(eval_every=2, eval_episodes=2, patience=1),
+        env=dict(max_steps=40),
+        ppo=_TINY,
+        hp=dict(demo_updates=2),
+        seeds=2,
+        demos=(0, 1),
+        n_values=(2,),
+        max_agents=4,
+        brax_budget_updates=4,
+        strategies=("paper", "recompute+dapg"),
+    )
+
+
+def _cpu() -> ConvergencePreset:
+    # The same-CPU comparison: winjax's C-MuJoCo path against brax and PyBullet + SB3, 10 minutes each.
+    return compose(
+        training.preset("quick"),
+        "shaped-cpu-peers",
+        "one M1 agent on a 2-core CPU against brax and PyBullet + SB3, 10 minutes each",
+        _SHAPED_CRITERIA,
+        ppo=_SHAPED,
+        seeds=1,
+        demos=(),
+        n_values=(),
+        budget_minutes=10.0,
+        max_agents=1,
+        solo=False,
+        pybullet_budget_s=600.0,
+    )
+
+
+def _gpu_preset(
+    name: str, description: str, base: training.Preset | None = None, criteria=_SHAPED_CRITERIA, **changes
+) -> ConvergencePreset:
+    """The GPU presets' shared set-up: ``base`` (the quick preset) on MJX Warp with the shaped learner
+    (``_SHAPED``: 128 envs per agent, 400 updates), 10 seeds x ten demos, N = 20."""
+    fields = dict(
+        env=dict(backend="mjx", mjx_impl="warp"),
+        ppo=_SHAPED,
+        seeds=10,
+        demos=tuple(range(10)),
+        n_values=(20,),
+        max_agents=110,
+        paper_seed0=True,
+        # A lone agent's 128 envs leave the GPU idle and each update costs a GPU's latency, not its
+        # throughput: the solo agent steps 8x the envs per update, over half the unroll.
+        solo_ppo=dataclasses.replace(
+            training.preset("quick").ppo, num_envs=1024, unroll_length=16, num_updates=400
+        ),
+    )
+    fields.update(changes)
+    return compose(base or training.preset("quick"), name, description, criteria, **fields)
+
+
+def _paper() -> ConvergencePreset:
+    return _gpu_preset(
+        "shaped-protocol",
+        "the paper's protocol: M1 and ten M2 agents (one demonstration each, N = 20), 10 seeds each; "
+        "seed 0 alone is the paper's one-agent-per-setting run",
+    )
+
+
+def _full() -> ConvergencePreset:
+    return _gpu_preset(
+        "shaped-n-sweep",
+        "10 seeds x {M1, ten demonstrations} x N in {1, 5, 10, 20}: 410 agents on one GPU",
+        n_values=(1, 5, 10, 20),
+        max_agents=410,  # one program: 52,480 envs, a batch MJX Warp is efficient at
+    )
+
+
+def _strategies() -> ConvergencePreset:
+    return _gpu_preset(
+        "shaped-strategies",
+        "the paper's strategy against recompute, recompute+dapg, sil and reset (and M1), "
+        "5 seeds x ten demonstrations, N = 20",
+        seeds=5,
+        max_agents=255,  # one program: M1 and the five strategies x ten demos x 5 seeds
+        solo=False,
+        brax=False,
+        paper_seed0=False,
+        strategies=("paper", "recompute", "recompute+dapg", "paper+sil", "paper+reset"),
+        # The reverse curriculum may move back at most N times: at HParams' default of 10 demo steps
+        # a move, N = 20 reaches 200 steps back from installation, 3 % of a 5,800-7,900-step demo.
+        # 320 a move can cover the whole demo (6,400 steps) within N; each demo start is drawn from
+        # the last move's span (reset_window), not one state for the whole rollout.
+        hp=dict(reset_step=320, reset_window=320),
+    )
+
+
+def _quick_on_the_papers_task() -> training.Preset:
+    """The quick preset's learner on the paper's own task (`EnvConfig.paper`: 21-number state, sparse
+    rewards, 3000-step episodes) with the paper's discount, gamma 0.99."""
+    quick = training.preset("quick")
+    return dataclasses.replace(quick, env=EnvConfig.paper(), hp=quick.hp.replace(gamma=0.99))
+
+
+def _paper_task_preset(
+    name: str, description: str, base: training.Preset | None = None, **changes
+) -> ConvergencePreset:
+    """The paper's own task on the GPU presets' set-up: ``base`` (`_quick_on_the_papers_task`) with
+    128 envs x 32 steps per agent for 500 updates.
+
+    Evals are as long as an episode (3000 steps), so they come every 20 updates on 16 start states."""
+    fields = dict(
+        ppo=dict(_SHAPED, num_updates=500),
+        criteria=Criteria(eval_every=20, eval_episodes=16, patience=2),
+        max_agents=210,
+        solo=False,
+        brax=False,
+    )
+    fields.update(changes)
+    return _gpu_preset(name, description, base or _quick_on_the_papers_task(), **fields)
+
+
+def _paper_task() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task",
+        "the paper's protocol on the paper's task: M1 and ten M2 agents (one demonstration each, "
+        "N = 20), 10 seeds each; seed 0 alone is the paper's one-agent-per-setting run",
+    )
+
+
+# A demo is 5,800-7,900 steps: 320 steps a move covers it in about 20 moves. The task's own episodes
+# last 3000 steps and a curriculum episode a few hundred, so most auto-resets go to the frontier
+# (reset_fraction 0.9) for a fair share of the envs to be there at any time.
+_CURRICULUM = dict(
+    reset_fraction=0.9,
+    reset_threshold=0.5,
+    reset_min_episodes=16,
+    reset_step=320,
+    reset_window=320,
+    reset_horizon=200,
+    reset_forward=50,
+)
+
+
+def _paper_task_strategies() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task-strategies",
+        "the paper's task: M1, the paper's strategy (N = 20) and the adaptive reverse-then-forward "
+        "curriculum from demo states with the demo rows in every batch (recompute+dapg+reset, N = 500), "
+        "10 seeds x ten demonstrations, in one program",
+        # Without demo rows in the batch the frontier stalled 5 % back from installation on a CPU
+        # run of demo 0 (success from it about 0.2 for 200 updates); with them it walked back 44 %.
+        strategies=("paper", "recompute+dapg+reset"),
+        strategy_n=(("recompute+dapg+reset", 500),),
+        hp=_CURRICULUM,
+        budget_minutes=5.0,
+    )
+
+
+def _paper_task_fidelity() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task-fidelity",
+        "the paper's batch shape on the paper's task (one env x 4000 steps an epoch, Spinning Up's PPO): "
+        "M1 and M2 with each of the ten demonstrations (N = 20), 5 seeds each, reward against epoch",
+        # The ``paper`` training preset's learner: the paper's batch shape and Spinning Up's settings.
+        dataclasses.replace(training.preset("paper"), env=EnvConfig.paper()),
+        ppo=dict(num_updates=150),
+        criteria=Criteria(eval_every=10, eval_episodes=8, patience=2),
+        seeds=5,
+        budget_minutes=6.0,
+        max_agents=55,
+    )
+
+
+def _paper_task_cpu() -> ConvergencePreset:
+    # Every code path of the paper-task presets in about a minute on a 2-core CPU (run in CI):
+    # the paper's observation and rewards, the paper's strategy and the curriculum with its horizon.
+    # Episodes are cut to 60 steps so that some end; it converges nothing.
+    return _paper_task_preset(
+        "paper-task-cpu",
+        "the paper-task pipeline on a 2-core CPU: 2 seeds x {M1, 2 demos x (paper N2, curriculum N4)}",
+        env=dict(backend="c", max_steps=60),
+        ppo=dict(_TINY, num_envs=4),
+        hp=dict(reset_fraction=0.9, reset_min_episodes=1, reset_step=320, reset_horizon=20),
+        criteria=Criteria(eval_every=2, eval_episodes=2, patience=1),
+        seeds=2,
+        demos=(0, 1),
+        n_values=(2,),
+        max_agents=10,
+        strategies=("paper", "reset"),
+        strategy_n=(("reset", 4),),
+    )
+
+
+def _paper_task_n_sweep() -> ConvergencePreset:
+    return _paper_task_preset(
+        "paper-task-n-sweep",
+        "the paper's task: M1 and the paper's strategy with each demonstration at N in {1, 5, 10, 20}, "
+        "5 seeds each, in one program",
+        seeds=5,
+        n_values=(1, 5, 10, 20),
+        max_agents=205,
+    )
+
+
+def _paper_task_curriculum_cpu() -> ConvergencePreset:
+    # What a 2-core CPU can measure of the paper's task: one demonstration, two seeds, M1 against the
+    # paper's strategy, the curriculum alone and the curriculum with the demo rows in every batch.
+    # 64 envs x 32 steps (410 K env steps per agent in 200 updates), evals of the full 3000 steps.
+    return _paper_task_preset(
+        "paper-task-curriculum-cpu",
+        "the paper's task on a 2-core CPU: M1, the paper's strategy, the curriculum and the "
+        "curriculum with demo rows, demonstration 0, 2 seeds, 200 updates",
+        env=dict(backend="c"),
+        ppo=dict(_SHAPED, num_envs=64, num_updates=200),
+        hp=_CURRICULUM,
+        criteria=Criteria(eval_every=50, eval_episodes=8, patience=2),
+        seeds=2,
+        demos=(0,),
+        max_agents=8,
+        paper_seed0=False,
+        strategies=("paper", "reset", "recompute+dapg+reset"),
+        strategy_n=(("reset", 200), ("recompute+dapg+reset", 200)),
+    )
+
+
+PRESETS = {
+    "shaped-cpu-quick": _cpu_quick,
+    "shaped-cpu-peers": _cpu,
+    "shaped-protocol": _paper,
+    "shaped-n-sweep": _full,
+    "shaped-strategies": _strategies,
+    "paper-task": _paper_task,
+    "paper-task-strategies": _paper_task_strategies,
+    "paper-task-fidelity": _paper_task_fidelity,
+    "paper-task-cpu": _paper_task_cpu,
+    "paper-task-n-sweep": _paper_task_n_sweep,
+    "paper-task-curriculum-cpu": _paper_task_curriculum_cpu,
+}
+
+
+# The shaped presets' earlier names, read only from result files written under them.
+RECORDED_NAMES = {
+    "cpu-quick": "shaped-cpu-quick",
+    "cpu": "shaped-cpu-peers",
+    "paper": "shaped-protocol",
+    "full": "shaped-n-sweep",
+    "strategies": "shaped-strategies",
+}
+
+
+def preset(name: str) -> ConvergencePreset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown convergence preset {name!r}: choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]()
+
+
+def as_ran(name: str, agents: Sequence[dict]) -> ConvergencePreset:
+    """The preset a result file names (under its current name or an earlier one) with the demo
+    strategies its M2 runs ``agents`` ran, in the order they ran (``paper`` if none)."""
+    ran: list[str] = []
+    for row in agents:
+        if row["demo"] is not None and row["strategy"] not in ran:
+            ran.append(row["strategy"])
+    return dataclasses.replace(preset(RECORDED_NAMES.get(name, name)), strategies=tuple(ran) or ("paper",))
