@@ -7,8 +7,7 @@ benchmark can set the two side by side on the same machine:
   * `PyBulletWindowEnv`: a ``gymnasium.Env`` (PyBullet DIRECT mode) with pybullet_data's KUKA iiwa, the
     window box, the (visual) target and a ground plane; winjax's start noise, 21-number state, joint-target
     actions, automatic pickup, installation, collision and step rewards, optional potential-based shaping.
-  * `measure_env_rate`: env steps/s under random actions (one env, resets included).
-  * `train`: SB3 PPO with a deterministic-policy eval on fixed start states every ``eval_every_steps``,
+  * `train`: SB3 PPO (`winjax.peers.sb3_runner`) with a deterministic-policy eval on fixed start states every ``eval_every_steps``,
     stopping at a time budget or a success threshold held for ``patience`` evals.
 
 Usage (needs the ``peers`` extra: ``pip install -e .[peers]``, a CPU torch first)::
@@ -22,7 +21,6 @@ below and a test checks them.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import math
 import os
@@ -35,7 +33,6 @@ import pybullet_data
 
 from winjax.bench import provenance
 from winjax.peers import sb3_runner
-from winjax.peers.sb3_runner import EVAL_SEED_BASE, SB3_DEFAULTS, device_info, evaluate  # noqa: F401
 
 # --- winjax's task numbers (winjax/scene/config.py, winjax/env/config.py); tests check they agree ----------
 IIWA_JOINT_LIMITS = (2.96706, 2.0944, 2.96706, 2.0944, 2.96706, 2.0944, 3.05433)
@@ -365,155 +362,52 @@ class PyBulletWindowEnv(gym.Env):
         self.client = None
 
 
-# --- measurement ---------------------------------------------------------------------------------------------
-def measure_env_rate(seconds: float = 10.0, seed: int = 0, **env_kwargs) -> float:
-    """Env (control) steps per second of one `PyBulletWindowEnv` under uniform random actions, resets included."""
-    env = PyBulletWindowEnv(**env_kwargs)
-    rate = sb3_runner.measure_env_rate(env, seconds, seed)
-    env.close()
-    return rate
-
-
+# --- training -----------------------------------------------------------------------------------------------
 def versions() -> dict:
     return provenance.versions(("pybullet", "stable_baselines3", "torch", "gymnasium", "numpy"))
 
 
-def train(
-    budget_s: float,
-    seed: int = 0,
-    eval_every_steps: int = 10_000,
-    eval_episodes: int = 16,
-    success_threshold: float = 0.9,
-    patience: int = 3,
-    n_envs: int = 1,
-    *,
-    max_steps: int = 200,
-    shaped: bool = True,
-    normalize_obs: bool = True,
-    threads: int = 1,
-    env_rate_s: float = 0.0,
-    note: str | None = None,
-    verbose: bool = True,
-    **sb3_overrides,
-) -> dict:
-    """Trains SB3 PPO on `PyBulletWindowEnv` (`winjax.peers.sb3_runner.train_sb3`, which says how the
-    run is clocked, evaluated and stopped). ``env_rate_s`` > 0 measures `measure_env_rate` first."""
+def train(budget_s: float, *, max_steps: int = 200, shaped: bool = True, **run) -> dict:
+    """Trains SB3 PPO on `PyBulletWindowEnv`; ``run``: `winjax.peers.sb3_runner.train_sb3`'s settings,
+    which say how the run is clocked, evaluated and stopped, and SB3's."""
     env_kwargs = dict(max_steps=max_steps, shaped=shaped)
-    env_rate = measure_env_rate(env_rate_s, seed=seed, **env_kwargs) if env_rate_s > 0 else None
     eval_env = PyBulletWindowEnv(**env_kwargs)
-    run = sb3_runner.train_sb3(
-        functools.partial(PyBulletWindowEnv, **env_kwargs),
-        eval_env,
-        budget_s,
-        seed,
-        eval_every_steps,
-        eval_episodes,
-        success_threshold,
-        patience,
-        n_envs,
-        normalize_obs=normalize_obs,
-        threads=threads,
-        verbose=verbose,
-        **sb3_overrides,
+    env = dict(
+        max_steps=max_steps,
+        shaped=shaped,
+        observation="paper (21)",
+        physics_dt=PHYSICS_DT,
+        substeps=SUBSTEPS,
+        position_gain=eval_env.position_gain,
+        velocity_gain=eval_env.velocity_gain,
     )
-    result = dict(
-        benchmark="peer_pybullet_sb3",
-        date=run.pop("date"),
-        config=dict(
-            budget_s=budget_s,
-            seed=seed,
-            eval_every_steps=eval_every_steps,
-            eval_episodes=eval_episodes,
-            eval_seeds=f"reset(seed={EVAL_SEED_BASE} + i), i < {eval_episodes}",
-            success_threshold=success_threshold,
-            patience=patience,
-            n_envs=n_envs,
+    try:
+        return sb3_runner.train_sb3(
+            functools.partial(PyBulletWindowEnv, **env_kwargs),
+            eval_env,
+            budget_s,
+            benchmark="peer_pybullet_sb3",
+            env=env,
             vec_env="DummyVecEnv (one process)",
-            env=dict(
-                max_steps=max_steps,
-                shaped=shaped,
-                observation="paper (21)",
-                physics_dt=PHYSICS_DT,
-                substeps=SUBSTEPS,
-                position_gain=eval_env.position_gain,
-                velocity_gain=eval_env.velocity_gain,
-            ),
-            sb3=run.pop("sb3"),
-        ),
-        versions=versions(),
-        device=device_info(note),
-        env_steps_per_s_random=env_rate,
-        **{k: v for k, v in run.items() if k != "device"},
-    )
-    eval_env.close()
-    return result
-
-
-def save_json(path: str, result: dict) -> None:
-    """Writes ``result`` in the one result schema (`winjax.bench.provenance`), whole or not at all."""
-    d = result["device"]
-    stamp = provenance.stamp("pybullet_peer", device=f"CPU ({d['cpu_count']} cores, {d['processor']})")
-    stamp["versions"] = {**stamp["versions"], **result["versions"]}
-    provenance.write_result(path, {**result, "device_detail": d, **stamp})
+            versions=versions(),
+            **run,
+        )
+    finally:
+        eval_env.close()
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--budget-s", type=float, default=600.0, help="training seconds (evals excluded)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--eval-every", type=int, default=10_000, help="env steps between evals")
-    ap.add_argument("--eval-episodes", type=int, default=16)
-    ap.add_argument("--threshold", type=float, default=0.9, help="success rate that stops the run")
-    ap.add_argument("--patience", type=int, default=3, help="consecutive evals at the threshold")
-    ap.add_argument("--max-steps", type=int, default=200, help="episode truncation")
-    ap.add_argument("--n-envs", type=int, default=1, help="envs in one DummyVecEnv")
+    ap = sb3_runner.parser(__doc__, out=os.path.join("runs", "peer_pybullet_sb3.json"))
     ap.add_argument("--unshaped", action="store_true", help="the paper's sparse rewards only")
-    ap.add_argument(
-        "--env-rate-s", type=float, default=10.0, help="seconds of the random-action rate (0: skip)"
-    )
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1 beat 2 on the 2-core CPU)")
-    ap.add_argument("--note", default=None, help="stored with the device, e.g. 'shared CPU'")
-    ap.add_argument(
-        "--out", default=os.path.join("runs", "peer_pybullet_sb3.json"), help="JSON file to write"
-    )
     args = ap.parse_args(argv)
-
     res = train(
-        args.budget_s,
-        args.seed,
-        args.eval_every,
-        args.eval_episodes,
-        args.threshold,
-        args.patience,
-        args.n_envs,
         max_steps=args.max_steps,
         shaped=not args.unshaped,
         threads=args.threads,
-        env_rate_s=args.env_rate_s,
-        note=args.note,
+        **sb3_runner.run_settings(args),
     )
-    last = res["evals"][-1]
-    rate = res["env_steps_per_s_random"]
-    print(f"PyBullet + SB3 PPO peer on {res['device']['device']} ({res['device']['processor']})")
-    if rate is not None:
-        print(f"  random-action env rate: {rate:,.0f} steps/s")
-    print(
-        f"  training: {res['env_steps']:,d} env steps in {res['wall_s']:.0f} s = {res['train_steps_per_s']:,.0f} "
-        f"steps/s (evals {res['eval_wall_s']:.0f} s more)"
-    )
-    print(
-        f"  last eval: success {last['success_rate']:.2f}, pickup {last['pickup_rate']:.2f}, "
-        f"collision {last['collision_rate']:.2f}, task return {last['mean_task_return']:+.3f}"
-    )
-    if res["time_to_threshold_s"] is not None:
-        print(
-            f"  time to threshold: {res['time_to_threshold_s']:.0f} s ({res['steps_to_threshold']:,d} steps)"
-        )
-    else:
-        print(f"  threshold not reached: censored at the budget ({args.budget_s:.0f} s)")
-    save_json(args.out, res)
-    print(f"  wrote {args.out}")
-    return res
+    return sb3_runner.finish(res, "PyBullet + SB3 PPO peer", args.out, "pybullet_peer")
 
 
 if __name__ == "__main__":

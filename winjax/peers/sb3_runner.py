@@ -1,6 +1,6 @@
 """Stable-Baselines3 PPO against a time budget: the loop both SB3 peers of the convergence benchmark run.
 
-The peers differ in their simulator only: PyBullet (`winjax.bench.pybullet_peer`, the paper's stack)
+The peers differ in their simulator only: PyBullet (`winjax.peers.pybullet`, the paper's stack)
 and winjax's own physics through its gymnasium face (`winjax.peers.sb3`). Both train the same
 SB3 PPO (`SB3_DEFAULTS`), evaluate the deterministic policy on the same fixed start states, and stop
 at the same budget or success criterion, so what separates them is the simulator, and what separates
@@ -11,6 +11,7 @@ Needs the ``peers`` extra (stable-baselines3, a CPU torch). Imports neither JAX 
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import time
@@ -105,6 +106,12 @@ def train_sb3(
     patience: int = 3,
     n_envs: int = 1,
     *,
+    benchmark: str,
+    env: dict,
+    vec_env: str,
+    versions: dict,
+    env_rate_s: float = 0.0,
+    note: str | None = None,
     normalize_obs: bool = True,
     threads: int = 1,
     verbose: bool = True,
@@ -123,7 +130,10 @@ def train_sb3(
     2-core CPU one thread trained 1.3-2.2x faster than two (475 and 680 vs 354 and 309 steps/s, alternating
     in one process while other jobs loaded the machine): two threads only add synchronisation.
 
-    Returns the run's record: evals, stop reason, times, rates and the SB3 settings (``sb3``).
+    Returns the peer's record (``benchmark``): its settings (``config``, with the peer's ``env`` and
+    ``vec_env`` described and the SB3 settings under ``sb3``), the ``versions`` of its stack, the device
+    (with ``note``), the env's random-action rate over ``env_rate_s`` seconds first (None for 0), evals,
+    stop reason, times and rates.
     """
     import torch
     from stable_baselines3 import PPO
@@ -138,6 +148,11 @@ def train_sb3(
     n_steps = hp["n_steps_total"] // n_envs
     if n_steps * n_envs % hp["batch_size"]:
         raise ValueError(f"batch_size {hp['batch_size']} must divide n_steps * n_envs = {n_steps * n_envs}")
+    env_rate = None
+    if env_rate_s > 0:
+        probe = make_env()
+        env_rate = measure_env_rate(probe, env_rate_s, seed)
+        probe.close()
     torch.set_num_threads(threads)
     load0 = os.getloadavg()
 
@@ -226,16 +241,31 @@ def train_sb3(
     hit = clock["hit"]
     venv.close()
     return dict(
+        benchmark=benchmark,
         date=time.strftime("%Y-%m-%d %H:%M:%S"),
-        sb3=dict(
-            hp,
-            n_steps=n_steps,
-            policy="MlpPolicy, pi/vf (64, 64) tanh, separate",
-            normalize_obs=normalize_obs,
-            torch_threads=threads,
-            device="cpu",
+        config=dict(
+            budget_s=budget_s,
+            seed=seed,
+            eval_every_steps=eval_every_steps,
+            eval_episodes=eval_episodes,
+            eval_seeds=f"reset(seed={EVAL_SEED_BASE} + i), i < {eval_episodes}",
+            success_threshold=success_threshold,
+            patience=patience,
+            n_envs=n_envs,
+            vec_env=vec_env,
+            env=env,
+            sb3=dict(
+                hp,
+                n_steps=n_steps,
+                policy="MlpPolicy, pi/vf (64, 64) tanh, separate",
+                normalize_obs=normalize_obs,
+                torch_threads=threads,
+                device="cpu",
+            ),
         ),
-        device=device_info(),
+        versions=versions,
+        device=device_info(note),
+        env_steps_per_s_random=env_rate,
         loadavg_start=load0,
         loadavg_end=os.getloadavg(),
         train_steps_per_s=env_steps / clock["train_s"] if clock["train_s"] > 0 else None,
@@ -251,4 +281,80 @@ def train_sb3(
     )
 
 
-__all__ = ["EVAL_SEED_BASE", "SB3_DEFAULTS", "device_info", "evaluate", "measure_env_rate", "train_sb3"]
+def parser(doc: str, out: str | None) -> argparse.ArgumentParser:
+    """The options both peers' commands share (``out``: the default JSON file, None: none written)."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--budget-s", type=float, default=600.0, help="training seconds (evals excluded)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-every", type=int, default=10_000, help="env steps between evals")
+    ap.add_argument("--eval-episodes", type=int, default=16)
+    ap.add_argument("--threshold", type=float, default=0.9, help="success rate that stops the run")
+    ap.add_argument("--patience", type=int, default=3, help="consecutive evals at the threshold")
+    ap.add_argument("--max-steps", type=int, default=200, help="episode truncation")
+    ap.add_argument("--n-envs", type=int, default=1, help="envs in one DummyVecEnv")
+    ap.add_argument(
+        "--env-rate-s", type=float, default=10.0, help="seconds of the random-action rate (0: skip)"
+    )
+    ap.add_argument("--note", default=None, help="stored with the device, e.g. 'shared CPU'")
+    ap.add_argument("--out", default=out, help="JSON file to write")
+    return ap
+
+
+def run_settings(args: argparse.Namespace) -> dict:
+    """`train_sb3`'s settings from `parser`'s options."""
+    return dict(
+        budget_s=args.budget_s,
+        seed=args.seed,
+        eval_every_steps=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        success_threshold=args.threshold,
+        patience=args.patience,
+        n_envs=args.n_envs,
+        env_rate_s=args.env_rate_s,
+        note=args.note,
+    )
+
+
+def finish(res: dict, title: str, out: str | None, benchmark: str) -> dict:
+    """Prints a peer's run and writes its record to ``out`` (if given) as a ``benchmark`` result of the
+    one schema (`winjax.bench.provenance`), whole or not at all."""
+    from winjax.bench import provenance
+
+    last, d = res["evals"][-1], res["device"]
+    print(f"{title} on {d['device']} ({d['processor']})")
+    if res["env_steps_per_s_random"] is not None:
+        print(f"  random-action env rate: {res['env_steps_per_s_random']:,.0f} steps/s")
+    print(
+        f"  training: {res['env_steps']:,d} env steps in {res['wall_s']:.0f} s = {res['train_steps_per_s']:,.0f} "
+        f"steps/s (evals {res['eval_wall_s']:.0f} s more)"
+    )
+    task = last["mean_task_return"]
+    ret = f"return {last['mean_return']:+.3f}" if task is None else f"task return {task:+.3f}"
+    print(
+        f"  last eval: success {last['success_rate']:.2f}, pickup {last['pickup_rate']:.2f}, "
+        f"collision {last['collision_rate']:.2f}, {ret}"
+    )
+    if res["time_to_threshold_s"] is not None:
+        print(
+            f"  time to threshold: {res['time_to_threshold_s']:.0f} s ({res['steps_to_threshold']:,d} steps)"
+        )
+    else:
+        print(f"  threshold not reached: censored at the budget ({res['config']['budget_s']:.0f} s)")
+    if out:
+        stamp = provenance.stamp(benchmark, device=f"CPU ({d['cpu_count']} cores, {d['processor']})")
+        stamp["versions"] = {**stamp["versions"], **res["versions"]}
+        provenance.write_result(out, {**res, "device_detail": d, **stamp})
+        print(f"  wrote {out}")
+    return res
+
+
+__all__ = [
+    "EVAL_SEED_BASE",
+    "SB3_DEFAULTS",
+    "device_info",
+    "evaluate",
+    "finish",
+    "measure_env_rate",
+    "parser",
+    "train_sb3",
+]
