@@ -82,14 +82,20 @@ def _random_sign(key: jax.Array) -> jax.Array:
 
 
 @dataclasses.dataclass(frozen=True)
-class ConstantRewardProbe:
-    """One step, constant obs, reward 1: V = 1 (tests value fitting)."""
+class _Probe:
+    """What the probes share: a one-number action and, unless a probe says otherwise, a one-number
+    observation, with episodes that start at a constant obs of ones (context 0)."""
 
     observation_size: int = 1
     action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
-        return _state(jnp.ones(1), 0.0, key)
+        return _state(jnp.ones(self.observation_size), 0.0, key)
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantRewardProbe(_Probe):
+    """One step, constant obs, reward 1: V = 1 (tests value fitting)."""
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         return _advance(self, state, jnp.ones(1), 0.0, 1.0, True)
@@ -101,11 +107,8 @@ class ConstantRewardProbe:
 
 
 @dataclasses.dataclass(frozen=True)
-class ObsRewardProbe:
+class ObsRewardProbe(_Probe):
     """One step, obs ±1 at random, reward = obs: V(o) = o (tests that the critic reads the obs)."""
-
-    observation_size: int = 1
-    action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
         return _sign_state(key)
@@ -121,11 +124,10 @@ class ObsRewardProbe:
 
 
 @dataclasses.dataclass(frozen=True)
-class TwoStepProbe:
+class TwoStepProbe(_Probe):
     """Two steps, obs = one-hot step, reward 1 only at the second: V = (γ, 1) (tests discounting)."""
 
     observation_size: int = 2
-    action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
         return _state(jnp.array([1.0, 0.0]), 0.0, key)
@@ -141,15 +143,10 @@ class TwoStepProbe:
 
 
 @dataclasses.dataclass(frozen=True)
-class ActionRewardProbe:
+class ActionRewardProbe(_Probe):
     """One step, constant obs, reward ``1 - (a - target)^2``: the optimal action is ``target``."""
 
     target: float = 0.5
-    observation_size: int = 1
-    action_size: int = 1
-
-    def reset(self, key: jax.Array) -> EnvState:
-        return _state(jnp.ones(1), 0.0, key)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         reward = 1.0 - jnp.sum(jnp.square(action - self.target))
@@ -162,12 +159,10 @@ class ActionRewardProbe:
 
 
 @dataclasses.dataclass(frozen=True)
-class ObsActionProbe:
+class ObsActionProbe(_Probe):
     """One step, obs ±1, reward ``1 - (a - scale * o)^2``: the optimal action is ``scale * o``."""
 
     scale: float = 0.5
-    observation_size: int = 1
-    action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
         return _sign_state(key)
@@ -184,7 +179,7 @@ class ObsActionProbe:
 
 
 @dataclasses.dataclass(frozen=True)
-class DelayedActionProbe:
+class DelayedActionProbe(_Probe):
     """Two steps; the first action is paid for one step later, ``1 - (a_0 - target)^2``.
 
     The obs is the one-hot step; the second action does not matter. Tests credit assignment through
@@ -193,7 +188,6 @@ class DelayedActionProbe:
 
     target: float = -0.5
     observation_size: int = 2
-    action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
         return _state(jnp.array([1.0, 0.0]), 0.0, key)
@@ -211,7 +205,7 @@ class DelayedActionProbe:
 
 
 @dataclasses.dataclass(frozen=True)
-class TruncationProbe:
+class TruncationProbe(_Probe):
     """Constant obs, reward 1, never terminates, truncated after ``time_limit`` steps: V = 1/(1-γ).
 
     The obs does not show the time, so only bootstrapping through the truncation from
@@ -220,11 +214,6 @@ class TruncationProbe:
     """
 
     time_limit: int = 4
-    observation_size: int = 1
-    action_size: int = 1
-
-    def reset(self, key: jax.Array) -> EnvState:
-        return _state(jnp.ones(1), 0.0, key)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         return _advance(self, state, jnp.ones(1), 0.0, 1.0, False, self.time_limit)
@@ -291,7 +280,7 @@ def _pad_obs(state: EnvState, size: int) -> EnvState:
 
 
 @dataclasses.dataclass(frozen=True)
-class ChainProbe:
+class ChainProbe(_Probe):
     """A sparse-reward line: x starts at 0, an action moves it by ``speed * clip(a, -1, 1)``, and
     reaching ``x >= 1`` pays 1 and ends the episode; ``time_limit`` steps truncate it.
 
@@ -303,8 +292,6 @@ class ChainProbe:
 
     speed: float = 0.1
     time_limit: int = 15
-    observation_size: int = 1
-    action_size: int = 1
 
     def reset(self, key: jax.Array) -> EnvState:
         return _state(jnp.zeros(1), 0.0, key)
