@@ -6,7 +6,7 @@ Usage: ``python benchmarks/convergence.py --preset shaped-cpu-quick`` (the same 
 
 import sys
 
-from winjax.bench.cli import main
+from winjax.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["bench", "convergence", *sys.argv[1:]]))

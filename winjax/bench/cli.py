@@ -214,19 +214,3 @@ def cmd_convergence(args) -> int:
         p, args.out, seed=args.seed, progress=not args.no_progress, peers=not args.no_peers, log=log
     )
     return 0
-
-
-def main(argv=None) -> int:
-    """``python benchmarks/convergence.py ...``: the same as ``winjax bench convergence ...``."""
-    from winjax.runtime import prepare_jax_runtime
-
-    parser = argparse.ArgumentParser(prog="benchmarks/convergence.py")
-    sub = parser.add_subparsers(dest="cmd")
-    add_parser(sub)
-    args = parser.parse_args(["convergence", *(sys.argv[1:] if argv is None else argv)])
-    prepare_jax_runtime()
-    try:
-        return args.fn(args)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"convergence: error: {e}", file=sys.stderr)
-        return 2
