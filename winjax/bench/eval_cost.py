@@ -33,23 +33,12 @@ import jax
 import jax.numpy as jnp
 
 from winjax.bench import provenance
-
-
-def best_of(compiled, args, reps: int) -> float:
-    jax.block_until_ready(compiled(*args))  # warm-up: Warp captures its graphs on first calls
-    best = float("inf")
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
+from winjax.bench.env_throughput import time_fn
 
 
 def timed(fn, args, steps: int, reps: int) -> dict:
-    t = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t
-    run_s = best_of(compiled, args, reps)
+    # After a warm-up call (Warp captures its graphs on the first calls).
+    compile_s, run_s = time_fn(jax.jit(fn), *args, reps=reps)
     return {"compile_s": compile_s, "run_s": run_s, "ms_per_step": 1e3 * run_s / steps}
 
 
