@@ -33,23 +33,12 @@ import jax
 import jax.numpy as jnp
 
 from winjax.bench import provenance
-
-
-def best_of(compiled, args, reps: int) -> float:
-    jax.block_until_ready(compiled(*args))  # warm-up: Warp captures its graphs on first calls
-    best = float("inf")
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
+from winjax.bench.env_throughput import time_fn
 
 
 def timed(fn, args, steps: int, reps: int) -> dict:
-    t = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t
-    run_s = best_of(compiled, args, reps)
+    # After a warm-up call (Warp captures its graphs on the first calls).
+    compile_s, run_s = time_fn(jax.jit(fn), *args, reps=reps)
     return {"compile_s": compile_s, "run_s": run_s, "ms_per_step": 1e3 * run_s / steps}
 
 
@@ -64,8 +53,8 @@ def call_by_call(compiled, args, steps: int, calls: int) -> dict:
 
 
 def measure(p, graph_mode: str | None, agents: int, episodes: int, steps: int, reps: int, calls: int) -> dict:
-    from winjax.bench.convergence import bundled_demo_set, warp_sized_for
     from winjax.env import core, make_env
+    from winjax.experiments.run import bundled_demo_set, warp_sized_for
     from winjax.ppo import make_ppo
     from winjax.ppo.demo import demo_start_state
     from winjax.ppo.evaluation import _evaluate
@@ -163,7 +152,7 @@ def main(argv=None):
     )
     ap.add_argument("--out", default=os.path.join("runs", "eval_cost.json"), help="JSON results path")
     args = ap.parse_args(argv)
-    from winjax.bench.convergence import preset
+    from winjax.experiments.spec import preset
     from winjax.runtime import prepare_jax_runtime
 
     prepare_jax_runtime()
