@@ -146,6 +146,7 @@ def record_episode(
     seed: int = -1,
     should_stop: Callable[[], bool] | None = None,
     on_step: Callable[[EnvState, np.ndarray, np.ndarray], None] | None = None,
+    controller: TeleopController | None = None,
 ) -> Recording:
     """Runs one episode from ``state`` with the marker from ``source``.
 
@@ -159,8 +160,11 @@ def record_episode(
         seed: stored with the episode.
         should_stop: polled every step (the viewer's save/discard keys).
         on_step: called after every step with (new state, marker pos, marker quat) (the viewer).
+        controller: the teleop controller to use (e.g. one bound already); default: a new one of
+            ``teleop``'s settings.
     """
-    controller = TeleopController(env.scene, env.consts.max_delta, teleop)
+    if controller is None:
+        controller = TeleopController(env.scene, env.consts.max_delta, teleop)
     stepper = _stepper(env)
     limit = env.config.max_steps if max_steps is None else max_steps
     m = env.scene.mj_model

@@ -137,6 +137,12 @@ class TeleopController:
                 self.bound, self.bind_step = True, step
         return self.bound
 
+    def bind_at_tool(self, step: int) -> None:
+        """Binds as if the marker sat on the tool face (no offset): the marker pose is then the tool-face
+        target itself (the web recorder's gizmo starts there)."""
+        self.offset_pos, self.offset_rot = np.zeros(3), np.eye(3)
+        self.bound, self.bind_step = True, step
+
     def ik(self, ctrl, pos, rot) -> np.ndarray:
         """Joint targets near ``ctrl`` that move the tool face towards ``pos``/``rot`` (DLS steps)."""
         cfg = self.config
