@@ -24,6 +24,7 @@ LAYERS = (
     ),
     ("env", ("winjax.env", "winjax.viz")),
     ("demos and ppo", ("winjax.demos", "winjax.ppo")),
+    ("web pages", ("winjax.web",)),
     ("experiments, benchmarks and peers", ("winjax.experiments", "winjax.bench", "winjax.peers")),
     ("cli", ("winjax.cli", "winjax.train_cli", "winjax.__main__", "winjax")),
 )

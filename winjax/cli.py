@@ -134,8 +134,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_convergence_subcommand(bsub)
 
     from winjax.demos.cli import add_demos_subcommands
+    from winjax.web.cli import add_view_parser, add_web_record_options, cmd_record_web
 
-    add_demos_subcommands(sub)
+    add_demos_subcommands(sub, record_web=(add_web_record_options, cmd_record_web))
+    add_view_parser(sub)
 
     from winjax.train_cli import add_parsers as add_train_subcommands
 

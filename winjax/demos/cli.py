@@ -15,7 +15,12 @@ def _env(max_steps: int):
     return make_env(bundled_env_config(max_steps=max_steps))
 
 
+RECORD_OUT = "demos/recorded.npz"
+
+
 def cmd_record(args) -> int:
+    if getattr(args, "web", False):
+        return args.record_web(args)
     from winjax.demos.io import save_demos
     from winjax.demos.recorder import (
         demos_from_recordings,
@@ -48,7 +53,7 @@ def cmd_record(args) -> int:
         print("winjax demos record: no recording installed the window; nothing written", file=sys.stderr)
         return 1
     demos = demos_from_recordings(env, recordings, kind)
-    path = save_demos(args.out, demos)
+    path = save_demos(args.out or RECORD_OUT, demos)
     print(f"wrote {demos.num_episodes} demonstration(s), {demos.lengths.tolist()} steps, to {path}")
     return 0
 
@@ -193,8 +198,12 @@ def _add_destination_options(p: argparse.ArgumentParser, formats: tuple[str, ...
     p.add_argument("--episode", type=int, default=0, help="the episode a CSV export writes")
 
 
-def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
-    """Adds ``demos`` with its subcommands to a ``winjax`` subparsers object; returns its parser."""
+def add_demos_subcommands(subparsers, record_web=None) -> argparse.ArgumentParser:
+    """Adds ``demos`` with its subcommands to a ``winjax`` subparsers object; returns its parser.
+
+    ``record_web``, if given, is ``(add_options, command)``: ``record`` gets the options, and
+    ``record --web`` runs the command (the browser recorder, a layer above this one).
+    """
     fmt = argparse.ArgumentDefaultsHelpFormatter
     p = subparsers.add_parser(
         "demos", help="record, check, import, export and convert demonstrations", formatter_class=fmt
@@ -203,10 +212,14 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
 
     r = sub.add_parser(
         "record",
-        help="record demonstrations: the viewer, or headless from a marker trajectory",
+        help="record demonstrations: a browser page (--web), the viewer, or headless from a marker trajectory",
         formatter_class=fmt,
     )
-    r.add_argument("--out", default="demos/recorded.npz", help="the .npz to write")
+    r.add_argument(
+        "--out",
+        default=None,
+        help=f"the .npz to write (default {RECORD_OUT}; with --web a folder, demos/web)",
+    )
     r.add_argument("--episodes", type=int, default=1, help="how many successful recordings to make")
     r.add_argument("--seed", type=int, default=0, help="start state of the first episode (env.reset key)")
     r.add_argument(
@@ -216,6 +229,10 @@ def add_demos_subcommands(subparsers) -> argparse.ArgumentParser:
     r.add_argument("--max-steps", type=int, default=20000, help="episode step limit (demos last 5800-7900)")
     r.add_argument("--bind-radius", type=float, default=0.05, help="marker-to-tool distance that binds [m]")
     r.set_defaults(fn=cmd_record)
+    if record_web is not None:
+        add_options, command = record_web
+        add_options(r)
+        r.set_defaults(record_web=command)
 
     c = sub.add_parser(
         "check", help="validate demonstration files (replay, events, quality)", formatter_class=fmt

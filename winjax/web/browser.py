@@ -30,7 +30,9 @@ def browser_page(url: str, video_dir: str | None = None, viewport=VIEWPORT):
     try:
         from playwright.sync_api import sync_playwright
     except ModuleNotFoundError as e:
-        raise ImportError(f"driving a browser needs playwright (pip install playwright): no module {e.name!r}") from None
+        raise ImportError(
+            f"driving a browser needs playwright (pip install playwright): no module {e.name!r}"
+        ) from None
     path = chromium_path()
     if path is None:
         raise FileNotFoundError(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
@@ -59,7 +61,9 @@ class PageControls:
 
     def fields(self, label: str):
         """The number fields of the input labelled ``label`` (three for a vector)."""
-        row = f"xpath=//label[text()='{label}']/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+        row = (
+            f"xpath=//label[text()='{label}']/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+        )
         return self.page.locator(row)
 
     def type_vector(self, label: str, values, decimals: int, last=None) -> None:
@@ -77,9 +81,7 @@ class PageControls:
     def press(self, label: str) -> None:
         button = self.page.get_by_role("button", name=label, exact=True)
         button.wait_for(timeout=self.timeout_ms)
-        self.page.wait_for_function(
-            "b => !b.disabled", arg=button.element_handle(), timeout=self.timeout_ms
-        )
+        self.page.wait_for_function("b => !b.disabled", arg=button.element_handle(), timeout=self.timeout_ms)
         button.click()
 
     def text(self) -> str:

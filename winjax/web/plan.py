@@ -15,7 +15,9 @@ from winjax.demos.expert import ExpertStyle, ScriptedExpert
 from winjax.demos.recorder import record_headless
 
 # A quick, skilled demonstrator (about 550 steps, 9 s): what the browser test and the media use.
-QUICK = ExpertStyle(skill=1.0, target_steps=600, hover=0.15, lift=0.40, standoff=0.15, detour=0.1, tremor=0.0005)
+QUICK = ExpertStyle(
+    skill=1.0, target_steps=600, hover=0.15, lift=0.40, standoff=0.15, detour=0.1, tremor=0.0005
+)
 
 
 @dataclasses.dataclass(frozen=True)

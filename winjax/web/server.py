@@ -16,7 +16,9 @@ def import_viser():
     try:
         import viser
     except ModuleNotFoundError as e:
-        raise ImportError(f"the web pages need the 'web' extra ({EXTRA_HINT}): no module named {e.name!r}") from None
+        raise ImportError(
+            f"the web pages need the 'web' extra ({EXTRA_HINT}): no module named {e.name!r}"
+        ) from None
     return viser
 
 
@@ -48,6 +50,23 @@ def check_port(host: str, port: int) -> None:
             raise ValueError(f"cannot serve on {host}:{port}: {e.strerror or e}") from None
 
 
+def free_port(host: str = LOOPBACK) -> int:
+    """A port on ``host`` that nothing listens on now (for tests and benchmarks)."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def host_warning(host: str, port: int) -> str | None:
+    """The warning for serving on ``host`` (None for loopback)."""
+    if is_loopback(host):
+        return None
+    return (
+        f"winjax: warning: serving on {host}:{port}, reachable from other machines; the page has no "
+        "authentication: anyone who reaches it can drive the recorder"
+    )
+
+
 def open_server(host: str, port: int, label: str):
     """A started ``viser.ViserServer`` on exactly ``host:port`` with the z axis up.
 
@@ -56,12 +75,9 @@ def open_server(host: str, port: int, label: str):
     """
     viser = import_viser()
     check_port(host, port)
-    if not is_loopback(host):
-        print(
-            f"winjax: warning: serving on {host}:{port}, reachable from other machines; the page has no "
-            "authentication: anyone who reaches it can drive the recorder",
-            file=sys.stderr,
-        )
+    warning = host_warning(host, port)
+    if warning:
+        print(warning, file=sys.stderr)
     server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
     if server.get_port() != port:  # taken between the check and viser's bind
         server.stop()

@@ -128,7 +128,11 @@ class RecordingSession:
 
     def set_target(self, pos, quat) -> None:
         pos, quat = np.asarray(pos, np.float64), np.asarray(quat, np.float64)
-        if pos.shape != (3,) or quat.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        if (
+            pos.shape != (3,)
+            or quat.shape != (4,)
+            or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat)))
+        ):
             raise ValueError(f"a target is a finite position [3] and quaternion [4], got {pos} {quat}")
         n = np.linalg.norm(quat)
         if n < 1e-9:

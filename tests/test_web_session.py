@@ -1,0 +1,112 @@
+"""The web recorder's session without a page or browser: phases, stop/discard/save, a browser that
+disconnects mid-recording, the verdict on an installed recording, and the real-time clock."""
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+from winjax.demos.recorder import record_headless
+from winjax.web.pacing import RealtimeClock
+from winjax.web.plan import QUICK
+from winjax.web.session import RecordingSession, judge
+
+
+def _wait(predicate, timeout=30.0):
+    end = time.perf_counter() + timeout
+    while not predicate():
+        assert time.perf_counter() < end, "timed out"
+        time.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def session(demo_env, tmp_path_factory):
+    return RecordingSession(demo_env, str(tmp_path_factory.mktemp("web")), seed=3)
+
+
+def _record_a_little(s, seconds=0.2):
+    assert s.phase == "ready" and s.start()
+    _wait(lambda: s.steps >= round(seconds / s.env.config.scene.control_dt))
+
+
+def test_the_target_starts_on_the_tool_face_and_checks_its_input(session):
+    pos, quat = session.target
+    face, rot, _ = session.controller.tool_pose(np.asarray(session.state.physics.ctrl))
+    np.testing.assert_allclose(pos, face)
+    assert session.controller.bound and session.controller.bind_step == 0
+    with pytest.raises(ValueError, match="finite"):
+        session.set_target([0.0, np.nan, 0.0], quat)
+    with pytest.raises(ValueError, match="zero"):
+        session.set_target(pos, [0.0, 0.0, 0.0, 0.0])
+    session.set_target(pos, 2.0 * quat)  # normalised
+    np.testing.assert_allclose(np.linalg.norm(session.target[1]), 1.0)
+
+
+def test_a_stopped_recording_is_judged_unusable_and_not_saved(session):
+    _record_a_little(session)
+    assert not session.start()  # already recording
+    assert session.stop()
+    _wait(lambda: session.phase == "stopped")
+    v = session.verdict
+    assert not v.usable and v.score is None and "stopped before installation" in v.summary
+    assert session.recording.steps >= 12 and session.recording.episode["truncations"][-1]
+    assert session.save() is None and "only a usable" in session.message
+    assert session.discard() and session.phase == "ready" and session.seed == 3
+    assert not os.listdir(session.out_dir)
+
+
+def test_a_disconnected_browser_pauses_the_recording_until_it_resumes(session):
+    session.keep_on_disconnect = True
+    _record_a_little(session)
+    session.clients_changed(0)
+    assert session.phase == "paused"
+    time.sleep(0.1)
+    held = session.steps
+    time.sleep(0.2)
+    assert session.steps == held  # no physics while paused
+    assert session.start() and session.phase == "recording"
+    _wait(lambda: session.steps > held + 5)
+    assert session.discard()
+    _wait(lambda: session.phase == "ready")
+    assert session.message == "discarded" and not os.listdir(session.out_dir)
+
+
+def test_a_disconnected_browser_discards_the_recording_if_the_page_says_so(session):
+    session.keep_on_disconnect = False
+    _record_a_little(session)
+    session.clients_changed(1)  # another browser still there: nothing happens
+    assert session.phase == "recording"
+    session.clients_changed(0)
+    _wait(lambda: session.phase == "ready")
+    assert session.message == "discarded" and session.recording is None
+    assert not os.listdir(session.out_dir)
+
+
+def test_the_verdict_on_an_installed_recording_is_the_validators(demo_env):
+    from winjax.demos.expert import ScriptedExpert
+    from winjax.demos.recorder import demos_from_recordings
+    from winjax.demos.validate import validate
+
+    rec = record_headless(demo_env, ScriptedExpert(demo_env.scene, 0, style=QUICK), 0)
+    verdict, demos = judge(demo_env, rec, 0)
+    report = validate(demo_env, demos_from_recordings(demo_env, [rec], "human"))[0]
+    assert verdict.usable and verdict.score == pytest.approx(report.score)
+    assert f"{report.score:.1f} / 100" in verdict.summary and "usable" in verdict.report
+    assert demos.metadata["recorder"] == "web" and demos.metadata["source"] == "human"
+
+
+def test_the_clock_paces_counts_missed_deadlines_and_gives_up_a_long_lag():
+    slept = []
+    clock = RealtimeClock(0.01, max_lag=0.05, sleep=slept.append)
+    clock.step_started()
+    clock.step_done()  # quick: sleeps out the slot
+    assert clock.missed == 0 and len(slept) == 1 and 0 < slept[0] <= 0.01
+    clock.step_started()
+    time.sleep(0.1)  # far past its slot: missed, and the clock restarts instead of rushing
+    clock.step_done()
+    assert clock.missed == 1 and clock._k == 0
+    s = clock.summary()
+    assert s["steps"] == 2 and s["missed"] == 1 and s["max_ms"] >= 100 and s["p50_ms"] <= s["p99_ms"]
+    with pytest.raises(ValueError, match="positive"):
+        RealtimeClock(0.0)
