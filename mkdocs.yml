@@ -50,6 +50,7 @@ nav:
       - The task: task.md
       - The learner: learner.md
       - Demonstrations: demonstrations.md
+      - Recording and watching in a browser: web.md
       - Several GPUs: gpus.md
       - Notebooks: notebooks.md
   - Benchmarks:

@@ -2,8 +2,8 @@
 
 A demonstration is recorded through the recorder page's own controls, the target typed along the
 scripted expert's plan; it must pass ``winjax demos check`` and end in installation. A screenshot must
-show the scene and the arm (the pixels that change when the arm is hidden are many, and orange). The
-browser then disconnects mid-recording and the recording pauses, with no file written. The viewer page
+show the scene and the arm (the pixels that change when the arm is hidden are many, and orange). A
+second recording, started with its key, loses its browser mid-recording: it pauses and writes no file. The viewer page
 plays a bundled demonstration to its end.
 """
 
@@ -67,8 +67,8 @@ def test_a_demonstration_recorded_in_the_browser_passes_the_check(demo_env, serv
 
     plan = expert_plan(demo_env, seed=0)
     server, url = served("winjax recorder")
-    recorder = RecorderPage(server, demo_env, str(tmp_path), seed=0)
-    session = recorder.session
+    web = RecorderPage(server, demo_env, str(tmp_path), seed=0)
+    rec = web.recorder
     with browser_page(url) as page:
         c = PageControls(page, "ready ·")
         c.dismiss_notifications()
@@ -79,7 +79,7 @@ def test_a_demonstration_recorded_in_the_browser_passes_the_check(demo_env, serv
 
         shot = _png(page)
         assert shot.std() > 20 and len(np.unique(shot.reshape(-1, 3), axis=0)) > 500  # not blank
-        arm = [f for b, f in recorder.nodes.frames.items() if 1 <= b <= demo_env.scene.ids.tool_body]
+        arm = [f for b, f in web.nodes.frames.items() if 1 <= b <= demo_env.scene.ids.tool_body]
         for f in arm:
             f.visible = False
         page.wait_for_timeout(1500)
@@ -92,12 +92,12 @@ def test_a_demonstration_recorded_in_the_browser_passes_the_check(demo_env, serv
 
         c.press("Save")
         c.wait_for_text("saved ")
-        c.press("Start")  # and the browser goes away mid-recording
-        _wait(lambda: session.steps > 10)
-    _wait(lambda: session.phase == "paused")
+        page.keyboard.press("r")  # the Start key; and the browser goes away mid-recording
+        _wait(lambda: rec.steps > 10)
+    _wait(lambda: rec.phase == "paused")
     files = glob.glob(str(tmp_path / "*.npz"))
-    assert len(files) == 1 and session.saved == files and not glob.glob(str(tmp_path / ".*"))
-    session.close()
+    assert len(files) == 1 and rec.saved == files and not glob.glob(str(tmp_path / ".*"))
+    rec.close()
 
     capsys.readouterr()
     assert main(["demos", "check", files[0], "--json", str(tmp_path / "check.json")]) == 0

@@ -77,15 +77,15 @@ def test_angles_round_trip_and_the_target_fields_follow_the_gizmo(server, demo_e
         q = q / np.linalg.norm(q) * np.sign(q[0])
         np.testing.assert_allclose(angles_to_quat(quat_to_angles(q)), q, atol=1e-12)
     page = RecorderPage(server, demo_env, str(tmp_path))
-    pos, quat = page.session.target
+    pos, quat = page.recorder.target
     np.testing.assert_allclose(page.position.value, pos, atol=1e-4)
     page.gizmo.position = tuple(pos + [0.05, 0.0, 0.0])
     page._dragged(None)  # what a drag in the page calls
-    np.testing.assert_allclose(page.session.target[0], pos + [0.05, 0.0, 0.0])
+    np.testing.assert_allclose(page.recorder.target[0], pos + [0.05, 0.0, 0.0])
     np.testing.assert_allclose(page.position.value[0], pos[0] + 0.05, atol=1e-4)
     page.rotation.value = (90.0, 0.0, 180.0)  # our own assignment: ignored until the page sends it
     page._typed(types.SimpleNamespace(client=object()))
-    np.testing.assert_allclose(page.session.target[1], angles_to_quat([90.0, 0.0, 180.0]))
+    np.testing.assert_allclose(page.recorder.target[1], angles_to_quat([90.0, 0.0, 180.0]))
     np.testing.assert_allclose(page.gizmo.wxyz, angles_to_quat([90.0, 0.0, 180.0]))
     assert page.buttons["Start"].disabled is False and page.buttons["Save"].disabled is True
 

@@ -25,8 +25,8 @@ def chromium_path() -> str | None:
 
 
 @contextlib.contextmanager
-def browser_page(url: str, video_dir: str | None = None, viewport=VIEWPORT):
-    """A headless Chromium page open at ``url`` (its video recorded into ``video_dir`` if given)."""
+def browser_page(url: str, viewport=VIEWPORT):
+    """A headless Chromium page open at ``url``."""
     try:
         from playwright.sync_api import sync_playwright
     except ModuleNotFoundError as e:
@@ -39,16 +39,36 @@ def browser_page(url: str, video_dir: str | None = None, viewport=VIEWPORT):
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=path, headless=True, args=list(CHROMIUM_ARGS))
         try:
-            kwargs = {"viewport": viewport}
-            if video_dir is not None:
-                kwargs.update(record_video_dir=video_dir, record_video_size=viewport)
-            context = browser.new_context(**kwargs)
+            context = browser.new_context(viewport=viewport)
             page = context.new_page()
             page.goto(url)
             yield page
             context.close()
         finally:
             browser.close()
+
+
+class Screencast:
+    """The page's frames as Chromium paints them (the DevTools screencast: JPEG, with timestamps).
+
+    Playwright's own video recording needs an ffmpeg build that it downloads; this needs nothing.
+    """
+
+    def __init__(self, page, max_width: int = 1280, quality: int = 80):
+        self.frames: list[tuple[float, bytes]] = []  # (seconds, JPEG)
+        self._cdp = page.context.new_cdp_session(page)
+        self._cdp.on("Page.screencastFrame", self._frame)
+        self._cdp.send("Page.startScreencast", {"format": "jpeg", "quality": quality, "maxWidth": max_width})
+
+    def _frame(self, event) -> None:
+        import base64
+
+        self.frames.append((float(event["metadata"]["timestamp"]), base64.b64decode(event["data"])))
+        self._cdp.send("Page.screencastFrameAck", {"sessionId": event["sessionId"]})
+
+    def stop(self) -> list[tuple[float, bytes]]:
+        self._cdp.send("Page.stopScreencast")
+        return self.frames
 
 
 class PageControls:
@@ -94,11 +114,14 @@ class PageControls:
             "t => document.body.innerText.includes(t)", arg=text, timeout=timeout, polling=100
         )
 
-    def dismiss_notifications(self) -> None:
-        """Closes viser's notices (e.g. 'Software WebGL rendering detected') so pictures show the scene."""
-        for close in self.page.locator(".mantine-Notification-closeButton").all():
+    def dismiss_notifications(self, wait_s: float = 5.0) -> None:
+        """Closes viser's notices (e.g. 'Software WebGL rendering detected', shown once the 3D view is up)
+        so that pictures show the scene; waits up to ``wait_s`` for the first."""
+        close = ".mantine-Notification-closeButton"
+        if wait_s > 0:  # (Playwright's timeout 0 is no time limit)
             with contextlib.suppress(Exception):
-                close.click(timeout=1000)
+                self.page.wait_for_selector(close, timeout=wait_s * 1e3)
+        self.page.evaluate(f"document.querySelectorAll('{close}').forEach(b => b.click())")
 
 
 def drive_plan(controls: PageControls, plan, dt: float) -> None:

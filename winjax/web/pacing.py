@@ -24,8 +24,8 @@ class RealtimeClock:
         self.period = float(period)
         self.max_lag = float(max_lag)
         self._sleep = sleep
-        self.work: list[float] = []
-        self.missed = 0
+        self.work: list[float] = []  # s, per step
+        self.late: list[bool] = []  # per step: ended after its slot
         self.begin()
 
     def begin(self) -> None:
@@ -41,12 +41,21 @@ class RealtimeClock:
         self.work.append(now - self._started)
         self._k += 1
         deadline = self._t0 + self._k * self.period
+        self.late.append(now > deadline)
         if now > deadline:
-            self.missed += 1
             if now - deadline > self.max_lag:
                 self.begin()
         else:
             self._sleep(deadline - now)
+
+    @property
+    def missed(self) -> int:
+        return int(sum(self.late))
+
+    def clear(self) -> None:
+        """Forgets the steps timed so far."""
+        self.work.clear()
+        self.late.clear()
 
     def summary(self) -> dict:
         """Step work times [ms] (p50, p99, max) and the missed deadlines, of every step so far."""

@@ -1,4 +1,4 @@
-"""``winjax demos record --web``: the recorder page, a `RecordingSession` shown and driven in a browser.
+"""``winjax demos record --web``: the recorder page, a `Recorder` shown and driven in a browser.
 
 The page shows the site (`SceneNodes`) and a transform gizmo on the tool face: drag it, or type its
 position and rotation into the page's number fields, and the arm follows it while recording. The
@@ -23,9 +23,9 @@ import jax
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from winjax.web.scene import SceneNodes
+from winjax.web.recording import Recorder
+from winjax.web.scene import SceneNodes, set_view
 from winjax.web.server import open_server, page_url
-from winjax.web.session import RecordingSession
 
 BUTTONS = (  # label, key (viser's hotkey name), what it does
     ("Start", "R", "start or resume recording"),
@@ -66,17 +66,15 @@ def _marker_body(m, mocap: int) -> int:
 
 
 class RecorderPage:
-    """The recorder's GUI on ``server`` around a `RecordingSession` (keyword arguments go to it)."""
+    """The recorder's GUI on ``server`` around a `Recorder` (keyword arguments go to it)."""
 
-    def __init__(self, server, env, out_dir: str, display_hz: float = DISPLAY_HZ, **session_kwargs):
+    def __init__(self, server, env, out_dir: str, display_hz: float = DISPLAY_HZ, **recorder_kwargs):
         self.server = server
         m = env.scene.mj_model
         self.nodes = SceneNodes(server, m)
         # The gizmo is the marker: its sphere would only sit in the gizmo's centre.
         self.nodes.frames[_marker_body(m, env.scene.ids.marker_mocap)].visible = False
-        pos, look, fovy = self.nodes.camera("overview")
-        server.initial_camera.position, server.initial_camera.look_at = tuple(pos), tuple(look)
-        server.initial_camera.fov = fovy
+        set_view(server)
         self._phase_shown = None
         self._guard = threading.Lock()  # one target update at a time (gizmo or fields)
         gui = server.gui
@@ -87,7 +85,7 @@ class RecorderPage:
         self.buttons = {}
         for label, key, what in BUTTONS:
             self.buttons[label] = gui.add_button(label, hint=f"{what} (key: {key})", disabled=True)
-        self.keep = gui.add_checkbox(KEEP_LABEL, session_kwargs.get("keep_on_disconnect", True))
+        self.keep = gui.add_checkbox(KEEP_LABEL, recorder_kwargs.get("keep_on_disconnect", True))
         self.verdict = gui.add_markdown("")
         gui.add_markdown(
             "Keys: " + ", ".join(f"**{k}** {label.lower()}" for label, k, _ in BUTTONS) + ". Drag the gizmo "
@@ -95,19 +93,19 @@ class RecorderPage:
             "touches it."
         )
         self.gizmo = server.scene.add_transform_controls("/target", scale=GIZMO_SCALE, depth_test=False)
-        self.session = RecordingSession(
+        self.recorder = Recorder(
             env,
             out_dir,
             on_frame=self._show,
             on_change=self._refresh,
             frame_every=round(1.0 / (display_hz * env.config.scene.control_dt)),
-            **session_kwargs,
+            **recorder_kwargs,
         )
         actions = {
-            "Start": self.session.start,
-            "Stop": self.session.stop,
-            "Discard": self.session.discard,
-            "Save": self.session.save,
+            "Start": self.recorder.start,
+            "Stop": self.recorder.stop,
+            "Discard": self.recorder.discard,
+            "Save": self.recorder.save,
         }
         for label, key, what in BUTTONS:
             self.buttons[label].on_click(lambda _, f=actions[label]: f())
@@ -117,14 +115,14 @@ class RecorderPage:
         self.position.on_update(self._typed)
         self.rotation.on_update(self._typed)
         self.gizmo.on_update(self._dragged)
-        self.keep.on_update(lambda _: setattr(self.session, "keep_on_disconnect", bool(self.keep.value)))
-        server.on_client_disconnect(lambda _: self.session.clients_changed(len(server.get_clients())))
+        self.keep.on_update(lambda _: setattr(self.recorder, "keep_on_disconnect", bool(self.keep.value)))
+        server.on_client_disconnect(lambda _: self.recorder.clients_changed(len(server.get_clients())))
         self._refresh()
 
-    # -- target: gizmo <-> fields <-> session ------------------------------------------------------
+    # -- target: gizmo <-> fields <-> recorder -----------------------------------------------------
 
     def _put_target(self, pos, quat) -> None:
-        """Shows a target the session set (a new start state) on the gizmo and in the fields."""
+        """Shows a target the recorder set (a new start state) on the gizmo and in the fields."""
         with self._guard:
             self.gizmo.position, self.gizmo.wxyz = tuple(pos), tuple(quat)
             self.position.value = tuple(np.round(pos, 4))
@@ -135,13 +133,13 @@ class RecorderPage:
             return
         with self._guard:
             pos, quat = np.array(self.position.value), angles_to_quat(self.rotation.value)
-            self.session.set_target(pos, quat)
+            self.recorder.set_target(pos, quat)
             self.gizmo.position, self.gizmo.wxyz = tuple(pos), tuple(quat)
 
     def _dragged(self, event) -> None:
         with self._guard:
             pos, quat = np.array(self.gizmo.position), np.array(self.gizmo.wxyz)
-            self.session.set_target(pos, quat)
+            self.recorder.set_target(pos, quat)
             self.position.value = tuple(np.round(pos, 4))
             self.rotation.value = tuple(np.round(quat_to_angles(quat), 2))
 
@@ -152,9 +150,9 @@ class RecorderPage:
         self.nodes.show(p.qpos, p.mocap_pos, p.mocap_quat)
 
     def _refresh(self) -> None:
-        if not hasattr(self, "session"):  # the session's first start state, before the GUI is wired
+        if not hasattr(self, "recorder"):  # the recorder's first start state, before the GUI is wired
             return
-        s = self.session
+        s = self.recorder
         phase = s.phase
         if phase != self._phase_shown and phase == "ready":
             self._put_target(*s.target)
@@ -180,7 +178,7 @@ class RecorderPage:
 
 @dataclasses.dataclass(frozen=True)
 class ServeOptions:
-    """Where the page is served and the session's settings."""
+    """Where the page is served and the recorder's settings."""
 
     out_dir: str = "demos/web"
     host: str = "127.0.0.1"
@@ -207,9 +205,9 @@ def serve_recorder(env, options: ServeOptions, teleop=None, until=None) -> list[
     except KeyboardInterrupt:
         pass
     finally:
-        unsaved = page.session.phase == "stopped" and page.session.verdict.usable
-        page.session.close()
+        unsaved = page.recorder.phase == "stopped" and page.recorder.verdict.usable
+        page.recorder.close()
         server.stop()
     if unsaved:
         print("winjax: warning: the last usable recording was not saved", flush=True)
-    return list(page.session.saved)
+    return list(page.recorder.saved)

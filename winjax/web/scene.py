@@ -15,6 +15,9 @@ VISIBLE_GROUPS = 3  # MuJoCo's viewer shows groups 0, 1 and 2 by default
 SPHERE_SUBDIVISIONS = 2
 CYLINDER_SECTIONS = 24
 POSE_TOL = 1e-6  # a body that moved less than this (m, quaternion units) is not re-sent
+# Where the pages' camera starts: the arm, the window on the ground and the frame in one view (between
+# the scene's "overview" and "closeup" cameras).
+VIEW_POSITION, VIEW_LOOK_AT, VIEW_FOV_DEG = (0.75, -1.75, 1.3), (-0.45, 0.0, 0.4), 50.0
 
 
 def geom_mesh(kind: int, size: np.ndarray) -> trimesh.Trimesh:
@@ -77,7 +80,7 @@ class SceneNodes:
         self.model = mj_model
         self._d = mujoco.MjData(mj_model)
         mujoco.mj_resetDataKeyframe(mj_model, self._d, 0)
-        mujoco.mj_forward(mj_model, self._d)  # (cameras too: `camera`)
+        mujoco.mj_kinematics(mj_model, self._d)
         self._server = server
         self.frames: dict[int, object] = {}
         self._sent: dict[int, np.ndarray] = {}
@@ -102,15 +105,6 @@ class SceneNodes:
             )
         self._place(force=True)
 
-    def camera(self, name: str = "overview") -> tuple[np.ndarray, np.ndarray, float]:
-        """Position, a look-at point and the vertical field of view [rad] of the model's camera ``name``."""
-        cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
-        if cam < 0:
-            raise ValueError(f"the scene has no camera {name!r}")
-        pos = self._d.cam_xpos[cam].copy()
-        forward = -self._d.cam_xmat[cam].reshape(3, 3)[:, 2]
-        return pos, pos + forward * float(np.linalg.norm(pos)), float(np.radians(self.model.cam_fovy[cam]))
-
     def show(self, qpos, mocap_pos=None, mocap_quat=None) -> None:
         """Poses the bodies for this state (mocap arrays [nmocap, 3] and [nmocap, 4], or None: kept)."""
         d = self._d
@@ -130,3 +124,9 @@ class SceneNodes:
                 if force or last is None or np.max(np.abs(pose - last)) > POSE_TOL:
                     frame.position, frame.wxyz = pose[:3], pose[3:]
                     self._sent[body] = pose
+
+
+def set_view(server) -> None:
+    """Points the page's camera (and its "reset view") at the site."""
+    server.initial_camera.position, server.initial_camera.look_at = VIEW_POSITION, VIEW_LOOK_AT
+    server.initial_camera.fov = float(np.radians(VIEW_FOV_DEG))

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from winjax.web.playback import Playback
-from winjax.web.scene import SceneNodes
+from winjax.web.scene import SceneNodes, set_view
 from winjax.web.server import open_server, page_url
 
 SPEEDS = ("0.25x", "1x", "4x", "16x", "64x")
@@ -34,9 +34,7 @@ class ViewerPage:
         self.nodes = SceneNodes(server, scene.mj_model)
         if not playback.marker:
             self.nodes.frames[_marker_body(scene.mj_model, scene.ids.marker_mocap)].visible = False
-        pos, look, fovy = self.nodes.camera("overview")
-        server.initial_camera.position, server.initial_camera.look_at = tuple(pos), tuple(look)
-        server.initial_camera.fov = fovy
+        set_view(server)
         self._lock = threading.Lock()
         self.index, self.playing = 0, False
         self._position = 0.0  # fractional state index while playing

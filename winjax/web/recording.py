@@ -1,4 +1,4 @@
-"""The web recorder's recording session, apart from its page: phases, the physics loop, verdict and save.
+"""The web recorder's recordings, apart from its page: phases, the physics loop, the verdict and the save.
 
 Phases: ``ready`` (a start state shown, the target on the tool face) -> ``recording`` (the loop thread
 steps the env at its control rate, the arm following the target) -> ``stopped`` (Stop pressed, or
@@ -68,7 +68,7 @@ def demo_filename(seed: int, now: datetime.datetime | None = None) -> str:
     return f"web_{now.strftime('%Y%m%d-%H%M%S')}_seed{seed}.npz"
 
 
-class RecordingSession:
+class Recorder:
     """One person's recordings, one at a time. Thread-safe: the page's callbacks call it from viser's
     threads, the physics loop runs in its own.
 
@@ -272,7 +272,8 @@ class RecordingSession:
             verdict, demos = judge(self.env, rec, self.seed)
             with self._lock:
                 self.verdict, self._demos = verdict, demos
-                self.phase, self.message = "stopped", verdict.summary
+                then = "Save or Discard" if verdict.usable else "Discard, then Start again"
+                self.phase, self.message = "stopped", f"{rec.status} after {rec.steps} steps: {then}"
         except Exception as e:  # noqa: BLE001 (the page shows it; the server keeps serving)
             traceback.print_exc(file=sys.stderr)
             with self._lock:

@@ -1,4 +1,4 @@
-"""The web recorder's session without a page or browser: phases, stop/discard/save, a browser that
+"""The web recorder without a page or browser: phases, stop/discard/save, a browser that
 disconnects mid-recording, the verdict on an installed recording, and the real-time clock."""
 
 import os
@@ -10,7 +10,7 @@ import pytest
 from winjax.demos.recorder import record_headless
 from winjax.web.pacing import RealtimeClock
 from winjax.web.plan import QUICK
-from winjax.web.session import RecordingSession, judge
+from winjax.web.recording import Recorder, judge
 
 
 def _wait(predicate, timeout=30.0):
@@ -21,8 +21,8 @@ def _wait(predicate, timeout=30.0):
 
 
 @pytest.fixture(scope="module")
-def session(demo_env, tmp_path_factory):
-    return RecordingSession(demo_env, str(tmp_path_factory.mktemp("web")), seed=3)
+def rec(demo_env, tmp_path_factory):
+    return Recorder(demo_env, str(tmp_path_factory.mktemp("web")), seed=3)
 
 
 def _record_a_little(s, seconds=0.2):
@@ -30,57 +30,57 @@ def _record_a_little(s, seconds=0.2):
     _wait(lambda: s.steps >= round(seconds / s.env.config.scene.control_dt))
 
 
-def test_the_target_starts_on_the_tool_face_and_checks_its_input(session):
-    pos, quat = session.target
-    face, rot, _ = session.controller.tool_pose(np.asarray(session.state.physics.ctrl))
+def test_the_target_starts_on_the_tool_face_and_checks_its_input(rec):
+    pos, quat = rec.target
+    face, rot, _ = rec.controller.tool_pose(np.asarray(rec.state.physics.ctrl))
     np.testing.assert_allclose(pos, face)
-    assert session.controller.bound and session.controller.bind_step == 0
+    assert rec.controller.bound and rec.controller.bind_step == 0
     with pytest.raises(ValueError, match="finite"):
-        session.set_target([0.0, np.nan, 0.0], quat)
+        rec.set_target([0.0, np.nan, 0.0], quat)
     with pytest.raises(ValueError, match="zero"):
-        session.set_target(pos, [0.0, 0.0, 0.0, 0.0])
-    session.set_target(pos, 2.0 * quat)  # normalised
-    np.testing.assert_allclose(np.linalg.norm(session.target[1]), 1.0)
+        rec.set_target(pos, [0.0, 0.0, 0.0, 0.0])
+    rec.set_target(pos, 2.0 * quat)  # normalised
+    np.testing.assert_allclose(np.linalg.norm(rec.target[1]), 1.0)
 
 
-def test_a_stopped_recording_is_judged_unusable_and_not_saved(session):
-    _record_a_little(session)
-    assert not session.start()  # already recording
-    assert session.stop()
-    _wait(lambda: session.phase == "stopped")
-    v = session.verdict
+def test_a_stopped_recording_is_judged_unusable_and_not_saved(rec):
+    _record_a_little(rec)
+    assert not rec.start()  # already recording
+    assert rec.stop()
+    _wait(lambda: rec.phase == "stopped")
+    v = rec.verdict
     assert not v.usable and v.score is None and "stopped before installation" in v.summary
-    assert session.recording.steps >= 12 and session.recording.episode["truncations"][-1]
-    assert session.save() is None and "only a usable" in session.message
-    assert session.discard() and session.phase == "ready" and session.seed == 3
-    assert not os.listdir(session.out_dir)
+    assert rec.recording.steps >= 12 and rec.recording.episode["truncations"][-1]
+    assert rec.save() is None and "only a usable" in rec.message
+    assert rec.discard() and rec.phase == "ready" and rec.seed == 3
+    assert not os.listdir(rec.out_dir)
 
 
-def test_a_disconnected_browser_pauses_the_recording_until_it_resumes(session):
-    session.keep_on_disconnect = True
-    _record_a_little(session)
-    session.clients_changed(0)
-    assert session.phase == "paused"
+def test_a_disconnected_browser_pauses_the_recording_until_it_resumes(rec):
+    rec.keep_on_disconnect = True
+    _record_a_little(rec)
+    rec.clients_changed(0)
+    assert rec.phase == "paused"
     time.sleep(0.1)
-    held = session.steps
+    held = rec.steps
     time.sleep(0.2)
-    assert session.steps == held  # no physics while paused
-    assert session.start() and session.phase == "recording"
-    _wait(lambda: session.steps > held + 5)
-    assert session.discard()
-    _wait(lambda: session.phase == "ready")
-    assert session.message == "discarded" and not os.listdir(session.out_dir)
+    assert rec.steps == held  # no physics while paused
+    assert rec.start() and rec.phase == "recording"
+    _wait(lambda: rec.steps > held + 5)
+    assert rec.discard()
+    _wait(lambda: rec.phase == "ready")
+    assert rec.message == "discarded" and not os.listdir(rec.out_dir)
 
 
-def test_a_disconnected_browser_discards_the_recording_if_the_page_says_so(session):
-    session.keep_on_disconnect = False
-    _record_a_little(session)
-    session.clients_changed(1)  # another browser still there: nothing happens
-    assert session.phase == "recording"
-    session.clients_changed(0)
-    _wait(lambda: session.phase == "ready")
-    assert session.message == "discarded" and session.recording is None
-    assert not os.listdir(session.out_dir)
+def test_a_disconnected_browser_discards_the_recording_if_the_page_says_so(rec):
+    rec.keep_on_disconnect = False
+    _record_a_little(rec)
+    rec.clients_changed(1)  # another browser still there: nothing happens
+    assert rec.phase == "recording"
+    rec.clients_changed(0)
+    _wait(lambda: rec.phase == "ready")
+    assert rec.message == "discarded" and rec.recording is None
+    assert not os.listdir(rec.out_dir)
 
 
 def test_the_verdict_on_an_installed_recording_is_the_validators(demo_env):
