@@ -110,3 +110,28 @@ def test_the_clock_paces_counts_missed_deadlines_and_gives_up_a_long_lag():
     assert s["steps"] == 2 and s["missed"] == 1 and s["max_ms"] >= 100 and s["p50_ms"] <= s["p99_ms"]
     with pytest.raises(ValueError, match="positive"):
         RealtimeClock(0.0)
+
+
+def test_the_pages_without_the_web_extra_are_one_line(monkeypatch, capsys):
+    import builtins
+
+    from winjax.cli import main
+
+    real_import = builtins.__import__
+
+    def without_viser(name, *args, **kwargs):
+        if name.split(".")[0] == "viser":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_viser)
+    assert main(["view", "--demo", "demos/demo_00.npz"]) == 2
+    assert main(["demos", "record", "--web"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert (
+        err
+        == [
+            "winjax: error: the web pages need the 'web' extra (pip install 'winjax[web]'): no module named 'viser'"
+        ]
+        * 2
+    )

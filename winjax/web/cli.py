@@ -9,6 +9,16 @@ import os
 WEB_OUT = os.path.join("demos", "web")
 
 
+def _need_viser() -> None:
+    """The missing extra as the command line's one-line error (``winjax.cli.main`` reports ValueError)."""
+    from winjax.web.server import import_viser
+
+    try:
+        import_viser()
+    except ImportError as e:
+        raise ValueError(str(e)) from None
+
+
 def add_web_record_options(p: argparse.ArgumentParser) -> None:
     """The ``--web`` options of ``winjax demos record``."""
     p.add_argument("--web", action="store_true", help="record in a browser page (needs the 'web' extra)")
@@ -31,14 +41,13 @@ def cmd_record_web(args) -> int:
     from winjax.demos.teleop import TeleopConfig
     from winjax.env import make_env
     from winjax.web.recorder import ServeOptions, serve_recorder
-    from winjax.web.server import import_viser
 
     out = WEB_OUT if args.out is None else args.out
     if out.endswith(".npz"):
         raise ValueError(
             f"--out {out}: with --web, --out is a folder (each saved demonstration is a file in it)"
         )
-    import_viser()  # the missing extra before the env is built
+    _need_viser()  # before the env is built
     options = ServeOptions(
         out_dir=out,
         host=args.host,
@@ -56,9 +65,9 @@ def cmd_record_web(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from winjax.web.server import check_port, import_viser
+    from winjax.web.server import check_port
 
-    import_viser()
+    _need_viser()
     check_port(args.host, args.port)  # before a rollout that may take a while
     if args.demo:
         from winjax.demos.io import load_demos
