@@ -54,7 +54,7 @@ def record(png: str, gif: str) -> None:
                 browser.screenshot(path=png)
                 print(f"wrote {png}: {page.recorder.verdict.summary}")
         finally:
-            page.recorder.close()
+            page.close()
             server.stop()
     # Resampled to GIF_FPS by the frames' own timestamps (Chromium sends a frame when the page changes).
     times = np.array([t for t, _ in frames]) - frames[0][0]

@@ -97,7 +97,7 @@ def test_a_demonstration_recorded_in_the_browser_passes_the_check(demo_env, serv
     _wait(lambda: rec.phase == "paused")
     files = glob.glob(str(tmp_path / "*.npz"))
     assert len(files) == 1 and rec.saved == files and not glob.glob(str(tmp_path / ".*"))
-    rec.close()
+    web.close()
 
     capsys.readouterr()
     assert main(["demos", "check", files[0], "--json", str(tmp_path / "check.json")]) == 0

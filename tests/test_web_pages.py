@@ -88,6 +88,7 @@ def test_angles_round_trip_and_the_target_fields_follow_the_gizmo(server, demo_e
     np.testing.assert_allclose(page.recorder.target[1], angles_to_quat([90.0, 0.0, 180.0]))
     np.testing.assert_allclose(page.gizmo.wxyz, angles_to_quat([90.0, 0.0, 180.0]))
     assert page.buttons["Start"].disabled is False and page.buttons["Save"].disabled is True
+    page.close()
 
 
 def test_the_viewer_plays_a_demonstration_to_its_end(server, demo, demo_env):

@@ -124,7 +124,7 @@ def run_scenario(page, plan, scenario: str, seconds: float) -> dict:
     }
 
 
-def latency(seconds: float, scenarios=SCENARIOS, seed: int = 0) -> dict:
+def latency(seconds: float, scenarios=SCENARIOS, seed: int = 0, display_hz: float | None = None) -> dict:
     from winjax.demos.bundled import bundled_env_config
     from winjax.env import make_env
     from winjax.web.plan import expert_plan
@@ -136,9 +136,10 @@ def latency(seconds: float, scenarios=SCENARIOS, seed: int = 0) -> dict:
     server = open_server("127.0.0.1", free_port(), "winjax recorder")
     try:
         with tempfile.TemporaryDirectory() as out:
-            page = RecorderPage(server, env, out, seed=seed)
+            display_hz = DISPLAY_HZ if display_hz is None else display_hz
+            page = RecorderPage(server, env, out, display_hz=display_hz, seed=seed)
             rows = [run_scenario(page, plan, s, seconds) for s in scenarios]
-            page.recorder.close()
+            page.close()
     finally:
         server.stop()
     dt = env.config.scene.control_dt
@@ -148,7 +149,7 @@ def latency(seconds: float, scenarios=SCENARIOS, seed: int = 0) -> dict:
             "seconds_per_scenario": seconds,
             "scenarios": list(scenarios),
             "control_hz": 1.0 / dt,
-            "display_hz": DISPLAY_HZ,
+            "display_hz": display_hz,
             "deadline_ms": dt * 1e3,
             "plan": {"seed": seed, "waypoints": len(plan.positions), "expert_steps": plan.expert_steps},
             "cpus": os.cpu_count(),
@@ -174,10 +175,13 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=30.0, help="recorded control time per scenario [s]")
     p.add_argument("--scenarios", nargs="+", choices=SCENARIOS, default=list(SCENARIOS))
     p.add_argument("--seed", type=int, default=0, help="the start state and the expert's plan")
+    p.add_argument(
+        "--display-hz", type=float, default=None, help="scene updates sent per second (default: the page's)"
+    )
     p.add_argument("--out", default=provenance.default_out("recorder_latency.json"))
     args = p.parse_args(argv)
     check("--seconds", args.seconds, POSITIVE)
-    r = latency(args.seconds, tuple(args.scenarios), args.seed)
+    r = latency(args.seconds, tuple(args.scenarios), args.seed, args.display_hz)
     provenance.write_result(args.out, r)
     print(report(r))
     print(f"wrote {args.out}")

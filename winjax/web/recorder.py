@@ -41,8 +41,8 @@ ROTATION_LABEL = "Rotation z, x, y (deg)"
 EULER = "zxy"
 KEEP_LABEL = "Pause if the browser disconnects (else discard)"
 GIZMO_SCALE = 0.2
-# The scene is sent at half the control rate: the browser draws no faster, and a browser on the same
-# CPU (software WebGL) then takes less of it from the physics loop.
+# The scene is sent at half the control rate, by a thread of its own: sending it (viser's message
+# buffer, its lock and its event loop) then never holds up a physics step.
 DISPLAY_HZ = 30.0
 
 
@@ -76,6 +76,10 @@ class RecorderPage:
         self.nodes.frames[_marker_body(m, env.scene.ids.marker_mocap)].visible = False
         set_view(server)
         self._phase_shown = None
+        self._latest = None  # the newest state to show (the loop thread puts it, the display thread takes it)
+        self._new_state = threading.Event()
+        self._closed = threading.Event()
+        self._display_period = 1.0 / display_hz
         self._guard = threading.Lock()  # one target update at a time (gizmo or fields)
         gui = server.gui
         self.status = gui.add_markdown("starting")
@@ -96,9 +100,8 @@ class RecorderPage:
         self.recorder = Recorder(
             env,
             out_dir,
-            on_frame=self._show,
+            on_frame=self._put_state,
             on_change=self._refresh,
-            frame_every=round(1.0 / (display_hz * env.config.scene.control_dt)),
             **recorder_kwargs,
         )
         actions = {
@@ -117,6 +120,8 @@ class RecorderPage:
         self.gizmo.on_update(self._dragged)
         self.keep.on_update(lambda _: setattr(self.recorder, "keep_on_disconnect", bool(self.keep.value)))
         server.on_client_disconnect(lambda _: self.recorder.clients_changed(len(server.get_clients())))
+        self._display_thread = threading.Thread(target=self._display, name="winjax-web-display", daemon=True)
+        self._display_thread.start()
         self._refresh()
 
     # -- target: gizmo <-> fields <-> recorder -----------------------------------------------------
@@ -145,9 +150,25 @@ class RecorderPage:
 
     # -- what the page shows -----------------------------------------------------------------------
 
-    def _show(self, state) -> None:
-        p = jax.device_get(state.physics)
-        self.nodes.show(p.qpos, p.mocap_pos, p.mocap_quat)
+    def _put_state(self, state) -> None:
+        self._latest = state
+        self._new_state.set()
+
+    def _display(self) -> None:
+        """The display thread: the newest state, at most ``display_hz`` times a second."""
+        while not self._closed.is_set():
+            if not self._new_state.wait(0.1):
+                continue
+            self._new_state.clear()
+            p = jax.device_get(self._latest.physics)
+            self.nodes.show(p.qpos, p.mocap_pos, p.mocap_quat)
+            self._closed.wait(self._display_period)
+
+    def close(self) -> None:
+        """Discards a recording under way and stops the loop and display threads."""
+        self.recorder.close()
+        self._closed.set()
+        self._display_thread.join()
 
     def _refresh(self) -> None:
         if not hasattr(self, "recorder"):  # the recorder's first start state, before the GUI is wired
@@ -206,7 +227,7 @@ def serve_recorder(env, options: ServeOptions, teleop=None, until=None) -> list[
         pass
     finally:
         unsaved = page.recorder.phase == "stopped" and page.recorder.verdict.usable
-        page.recorder.close()
+        page.close()
         server.stop()
     if unsaved:
         print("winjax: warning: the last usable recording was not saved", flush=True)

@@ -79,8 +79,8 @@ class Recorder:
         seed: the first recording's start state (``env.reset`` key); +1 after each save.
         teleop: controller settings.
         keep_on_disconnect: pause (True) or discard (False) a recording whose browser disconnects.
-        on_frame: called with the states to show (the loop thread, and on entering ``ready``).
-        frame_every: show every this many control steps' state (and the last).
+        on_frame: called with every state to show (from the loop thread, and on entering ``ready``):
+            it must be quick (the page keeps the state for its own display thread).
         on_change: called when the phase, the message or the verdict changed, and a few times a second
             while recording.
     """
@@ -94,7 +94,6 @@ class Recorder:
         keep_on_disconnect: bool = True,
         on_frame: Callable | None = None,
         on_change: Callable[[], None] | None = None,
-        frame_every: int = 1,
     ):
         if env.backend != "c":
             raise ValueError(f"the web recorder steps the C MuJoCo backend, not {env.backend!r}")
@@ -105,7 +104,6 @@ class Recorder:
         self.keep_on_disconnect = keep_on_disconnect
         self.on_frame = on_frame or (lambda state: None)
         self.on_change = on_change or (lambda: None)
-        self.frame_every = max(1, int(frame_every))
         self.clock = RealtimeClock(env.config.scene.control_dt)
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -244,8 +242,7 @@ class Recorder:
     def _stepped(self, state, mpos, mquat) -> None:
         self.state = state
         self.steps += 1
-        if self.steps % self.frame_every == 0 or bool(state.done):
-            self.on_frame(state)
+        self.on_frame(state)
         if self.steps % 15 == 0:
             self.on_change()
         self.clock.step_done()
