@@ -51,6 +51,7 @@ nav:
       - The learner: learner.md
       - Demonstrations: demonstrations.md
       - Exporting a policy: export.md
+      - Recording and watching in a browser: web.md
       - Several GPUs: gpus.md
       - Notebooks: notebooks.md
   - Benchmarks:

@@ -24,6 +24,7 @@ LAYERS = (
     ),
     ("env", ("winjax.env", "winjax.viz")),
     ("demos and ppo", ("winjax.demos", "winjax.ppo")),
+    ("web pages", ("winjax.web",)),
     # The result schema imports nothing of winjax: the experiments and the peers write through it.
     (
         "experiments, peers and the result schema",
