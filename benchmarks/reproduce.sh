@@ -16,6 +16,7 @@ cpu() {
   winjax bench convergence --preset shaped-cpu-peers --seed 0 --pybullet-budget-s 900 --out runs/cpu_peers_shaped
   winjax bench convergence --preset paper-task-curriculum-cpu --out runs/curriculum_cpu --no-progress
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
+  python -m winjax.bench.recorder_latency --seconds 30 --out runs/recorder_latency_cpu_1.json
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 64 --steps 20 --reps 5 --out runs/env_mjx_jax_cpu.json
   python benchmarks/train_throughput.py --backend c --num-envs 16 64 --max-steps 200 --reps 4 --out runs/train_c_cpu.json
