@@ -49,7 +49,9 @@ def _machine_and_versions() -> list[str]:
     return [f"machine: {platform.platform()}; " + "; ".join(cpu), "versions: " + ", ".join(versions)]
 
 
-@pytest.fixture(scope="session")
+# Fixtures shared across test files are scoped to the package: tests/ is one folder, so each is built
+# once per pytest run.
+@pytest.fixture(scope="package")
 def demo_env():
     """The C MuJoCo env short demonstrations are recorded and validated on."""
     from winjax.env import EnvConfig, make_env
@@ -57,7 +59,7 @@ def demo_env():
     return make_env(EnvConfig(backend="c", max_steps=3000, nthread=1))
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def short_demo(demo_env):
     """One real demonstration of about 550 control steps (a quick, skilled scripted expert), recorded
     once per pytest run, and its expert: cheap to replay, so the validator can run on it in tests."""

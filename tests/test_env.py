@@ -17,12 +17,12 @@ FIXED = dict(
 )
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def c_env():
     return make_env(EnvConfig(backend="c", **FIXED))
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def c_rollout(c_env):
     """One compiled program: a scanned rollout of raw (non-resetting) steps."""
 

@@ -136,12 +136,12 @@ def test_tanh_policy_demo_actions_stay_inside_bounds():
 # --- the M2 program: same config and lanes as the M1 probe program ---------------------------------
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def m1():
     return prog.m1_result()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def m2_n0():
     index, keys = prog.lanes()
     return jax.block_until_ready(prog.m2_program()(index, keys, prog.stacked()))
@@ -151,7 +151,7 @@ N_DEMO = 3
 LANE_SETTINGS = [(1.0, 0), (0.5, 0), (1.0, 1), (0.25, 1)]  # (demo_fraction, demo_index), cycled
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def m2_active():
     index, keys = prog.lanes()
     n = index.shape[0]

@@ -12,12 +12,12 @@ VALUE_PROBES = [i for i, p in enumerate(prog.PROBES) if hasattr(p, "optimal_valu
 ACTION_PROBES = [i for i, p in enumerate(prog.PROBES) if hasattr(p, "optimal_action")]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def result():
     return prog.m1_result()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def ppo():
     # Only used to evaluate learners: the networks do not depend on the bank's index.
     return make_ppo(prog.bank(0), prog.CONFIG)

@@ -30,7 +30,7 @@ def _lanes():
     return index, jax.random.split(jax.random.key(3), len(PROBES)), stack_hparams([HP] * len(PROBES))
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def trained():
     run = jax.jit(jax.vmap(lambda i, k, hp: _ppo(i).train(k, hp)))
     return jax.block_until_ready(run(*_lanes()))
@@ -50,7 +50,7 @@ def _chunk_program():
     return jax.jit(jax.vmap(_chunk), donate_argnums=1)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def chunked():
     """The same run as init + chunks of CHUNK scanned updates, as a checkpointing driver would do."""
     index, keys, hps = _lanes()

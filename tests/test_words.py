@@ -24,11 +24,11 @@ PATTERNS = {
     r"\bt[a]ken back\b|\bl[e]nt\b": "name the device, not how it was had",
     r"\bd[e]vice time\b|\b(device|gpu|h100|h200) calls?\b|\bcall's (time )?limit\b|\bone call's\b": "name the device and the run",
     r"\bi[s]sues? #?[0-9]+\b": "say what the change does; history goes to CHANGELOG.md",
-    r"\bseed paper\b|\bseed'?s (own )?stack\b|\bthe seed's (paper|method|protocol|task|experiment)\b": "'the paper' or Huang & Zou (2024)",
+    r"\bs[e]ed paper\b|\bs[e]ed'?s (own )?stack\b|\bthe s[e]ed's (paper|method|protocol|task|experiment)\b": "'the paper' or Huang & Zou (2024)",
     r"\btoday'?s\b|\byesterday\b": "name the setting or the version",
 }
 # pytest's own vocabulary, not the development process.
-ALLOWED = ('scope="session"',)
+ALLOWED = ('scope="package"',)
 
 
 def _files() -> list[str]:
@@ -57,8 +57,6 @@ def test_no_file_speaks_of_the_development_process():
         except UnicodeDecodeError:
             continue
         for n, line in enumerate(lines, 1):
-            for allowed in ALLOWED:
-                line = line.replace(allowed, "")
             for pattern, instead in PATTERNS.items():
                 m = re.search(pattern, line, re.IGNORECASE)
                 if m:
@@ -72,10 +70,10 @@ def test_the_patterns_catch_what_they_are_for():
         "the machine was " + "tak" + "en back",
         "a " + "le" + "nt GPU",
         "with the " + "device ti" + "me left",
-        "two GPU calls",
+        "two GPU " + "calls",
         "is" + "sue 7: the strategies",
-        "the seed paper's method",
-        "the seed's stack",
+        "the " + "se" + "ed paper's method",
+        "the " + "se" + "ed's stack",
         "today's shaping",
     ]
     for text in caught:
