@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-import time
 import warnings
 
 import jax
@@ -25,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from winjax.web.recording import Recorder
 from winjax.web.scene import SceneNodes, set_view
-from winjax.web.server import open_server, page_url
+from winjax.web.server import open_server, page_url, serve_until
 
 BUTTONS = (  # label, key (viser's hotkey name), what it does
     ("Start", "R", "start or resume recording"),
@@ -221,10 +220,7 @@ def serve_recorder(env, options: ServeOptions, teleop=None, until=None) -> list[
     )
     print(f"recorder page: {page_url(options.host, options.port)} (Ctrl-C ends)", flush=True)
     try:
-        while until is None or not until():
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
+        serve_until(until)
     finally:
         unsaved = page.recorder.phase == "stopped" and page.recorder.verdict.usable
         page.close()

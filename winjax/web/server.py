@@ -6,6 +6,7 @@ import errno
 import ipaddress
 import socket
 import sys
+import time
 
 LOOPBACK = "127.0.0.1"
 EXTRA_HINT = "pip install 'winjax[web]'"
@@ -90,3 +91,12 @@ def open_server(host: str, port: int, label: str):
 def page_url(host: str, port: int) -> str:
     shown = f"[{host}]" if ":" in host else host
     return f"http://{shown}:{port}"
+
+
+def serve_until(until=None) -> None:
+    """Blocks while the page's server runs: until Ctrl-C, or until ``until()`` is true (tests)."""
+    try:
+        while until is None or not until():
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass

@@ -8,13 +8,12 @@ or pauses, the left and right arrows step back and on, Home and End jump to the 
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
 from winjax.web.playback import Playback
 from winjax.web.scene import SceneNodes, set_view
-from winjax.web.server import open_server, page_url
+from winjax.web.server import open_server, page_url, serve_until
 
 SPEEDS = ("0.25x", "1x", "4x", "16x", "64x")
 TICK_HZ = 30.0  # frames shown per second while playing
@@ -127,10 +126,7 @@ def serve_viewer(scene, playback: Playback, host: str = "127.0.0.1", port: int =
     page = ViewerPage(server, scene, playback)
     print(f"viewer page: {page_url(host, port)} (Ctrl-C ends)", flush=True)
     try:
-        while until is None or not until():
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
+        serve_until(until)
     finally:
         page.close()
         server.stop()
