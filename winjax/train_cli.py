@@ -142,10 +142,11 @@ def _first_pass(argv):
 def parse_train(argv):
     """``(options, preset)``: ``winjax train``'s arguments, and the preset they resolve to (the flags,
     then ``--set`` and the dedicated flags applied)."""
-    from winjax.ppo.presets import apply_overrides, preset
+    from winjax.ppo.presets import PRESETS, apply_overrides, preset
 
     known = _first_pass(argv)
-    p = preset(known.preset) if known.preset in ("quick", "paper", "gpu") else preset("quick")
+    # An unknown name is tyro's to report (the --preset choices); the defaults shown meanwhile are quick's.
+    p = preset(known.preset if known.preset in PRESETS else TrainCommand.preset)
     if not known.demos:
         # M1 has no use for a demo slot; dropping it lets small --ppo.num-envs values validate.
         p = dataclasses.replace(p, ppo=dataclasses.replace(p.ppo, demo_slot=0))
