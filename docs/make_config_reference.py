@@ -92,7 +92,8 @@ def _table(title: str, defaults: dict[str, str], meanings: dict[str, str], intro
 def reference() -> str:
     sys.path.insert(0, os.path.dirname(HERE))
     from winjax.env.config import EnvConfig
-    from winjax.ppo.config import PPOConfig, hparam_defaults, hparam_docs
+    from winjax.ppo.config import PPOConfig
+    from winjax.ppo.hparams import hparam_defaults, hparam_docs
     from winjax.ppo.run_config import RunConfig
     from winjax.scene.config import SceneConfig
 

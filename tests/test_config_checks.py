@@ -21,6 +21,7 @@ from winjax import cli
 from winjax.checks import Rule
 from winjax.env import config as env_config
 from winjax.ppo import config as ppo_config
+from winjax.ppo import hparams as ppo_hparams
 from winjax.ppo import presets
 from winjax.scene import config as scene_config
 
@@ -31,7 +32,7 @@ CONFIGS = {
     env_config.EnvConfig: (env_config.FIELD_RULES, lambda **kw: env_config.EnvConfig(**kw)),
     scene_config.SceneConfig: (scene_config.FIELD_RULES, lambda **kw: scene_config.SceneConfig(**kw)),
     ppo_config.PPOConfig: (ppo_config.PPO_RULES, lambda **kw: ppo_config.PPOConfig(**kw)),
-    ppo_config.HParams: (ppo_config.HPARAM_RULES, lambda **kw: ppo_config.HParams.create(**kw)),
+    ppo_hparams.HParams: (ppo_hparams.hparam_rules(), lambda **kw: ppo_hparams.HParams.create(**kw)),
     presets.RunConfig: (presets.RUN_RULES, lambda **kw: presets.RunConfig(**kw)),
 }
 
@@ -51,7 +52,10 @@ def numeric_fields(cls) -> list[str]:
     hints = typing.get_type_hints(cls)
     out = []
     for f in dataclasses.fields(cls):
-        if cls is ppo_config.HParams and dataclasses.is_dataclass(hints[f.name]):
+        if cls is ppo_hparams.HParams and f.name == "strategies":
+            for group, values in ppo_hparams.HParams.create().strategies.items():
+                out += [f"{group}_{name}" for name in numeric_fields(type(values))]
+        elif cls is ppo_hparams.HParams and dataclasses.is_dataclass(hints[f.name]):
             out += [f"{f.name}_{name}" for name in numeric_fields(hints[f.name])]
         elif _numeric(hints[f.name]):
             out.append(f.name)
@@ -59,8 +63,8 @@ def numeric_fields(cls) -> list[str]:
 
 
 def _default(cls, name):
-    if cls is ppo_config.HParams:
-        return np.asarray(getattr(ppo_config.HParams.create(), name)).item()
+    if cls is ppo_hparams.HParams:
+        return np.asarray(getattr(ppo_hparams.HParams.create(), name)).item()
     field = next(f for f in dataclasses.fields(cls) if f.name == name)
     return field.default if field.default is not dataclasses.MISSING else field.default_factory()
 
@@ -156,21 +160,23 @@ def _storable(value, dtype) -> bool:
 @given(data=st.data())
 def test_hparams_replace_and_stacked_values_are_checked(data):
     """``HParams.replace`` checks as ``create`` does; a stacked array is checked element by element."""
-    name, value = data.draw(bad_setting(ppo_config.HParams))
-    hp = ppo_config.HParams.create()
+    name, value = data.draw(bad_setting(ppo_hparams.HParams))
+    hp = ppo_hparams.HParams.create()
     with pytest.raises(ValueError, match=rf"^HParams\.{name}"):
         hp.replace(**{name: value})
     if _storable(value, np.asarray(getattr(hp, name)).dtype):
-        stacked = ppo_config.stack_hparams([hp, hp])
+        stacked = ppo_hparams.stack_hparams([hp, hp])
         good = np.asarray(getattr(hp, name))
         column = np.array([good, value], dtype=np.float64 if isinstance(value, float) else good.dtype)
-        *group, field = ppo_config.hparam_path(name)
+        *group, field = ppo_hparams.hparam_path(name)
         owner = getattr(stacked, group[0]) if group else stacked
         bad = dataclasses.replace(owner, **{field: jnp.asarray(column)})  # unchecked on purpose
-        if group:
+        if group and group[0] in stacked.strategies:
+            bad = dataclasses.replace(stacked, strategies={**stacked.strategies, group[0]: bad})
+        elif group:
             bad = dataclasses.replace(stacked, **{group[0]: bad})
         with pytest.raises(ValueError, match=rf"^HParams\.{name}"):
-            ppo_config.check_hparams(bad)
+            ppo_hparams.check_hparams(bad)
 
 
 def test_zero_and_negative_sizes_are_refused_in_a_line():
@@ -196,7 +202,7 @@ def test_combinations_are_checked_with_the_fields_named():
         scene_config.SceneConfig(control_dt=1 / 60, physics_dt=1 / 100)
     # Lists are taken as tuples (hashable configs); numpy integers as integers.
     assert PPOConfig(policy_hidden=[np.int64(8), 4]).policy_hidden == (8, 4)
-    assert ppo_config.HParams.create(demo_updates=np.int32(3)).demo_updates.dtype == jnp.int32
+    assert ppo_hparams.HParams.create(demo_updates=np.int32(3)).demo_updates.dtype == jnp.int32
 
 
 # capsys is read (and so emptied) around every example.
@@ -209,7 +215,7 @@ def test_cli_bad_settings_are_one_line_with_exit_code_2(data, capsys):
                 ("env", env_config.EnvConfig),
                 ("env.scene", scene_config.SceneConfig),
                 ("ppo", ppo_config.PPOConfig),
-                ("hp", ppo_config.HParams),
+                ("hp", ppo_hparams.HParams),
                 ("run", presets.RunConfig),
             ]
         )

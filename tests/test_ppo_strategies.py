@@ -9,11 +9,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
+from winjax.checks import Rule, hparam
 from winjax.ppo import HParams, PPOConfig, demo_set_from_episodes, make_ppo, stack_hparams
 from winjax.ppo import probes as P
 from winjax.ppo import strategies as D
 from winjax.ppo.demo import prepare_rows
+from winjax.ppo.hparams import hparam_rules
 from winjax.ppo.losses import masked_mean
 from winjax.ppo.networks import ActionDist, Params
 from winjax.ppo.strategies.slot import masked_quantile
@@ -440,29 +443,45 @@ def test_warm_starts_fit_the_demo():
         np.testing.assert_array_equal(x[0], y[0])
 
 
-# --- a new strategy: one class and one registry line ------------------------------------------------
+# --- a new strategy: one class (and its numbers) and one registry line -------------------------------
+
+
+@struct.dataclass
+class _ToyHParams:
+    increment: jax.Array = hparam(1, Rule(integer=True, low=0, high=100), "added per active update.")
 
 
 class _CountActiveUpdates(D.Strategy):
-    """A toy strategy: counts the updates in which the demos act, in its own part of the carry."""
+    """A toy strategy: counts the updates in which the demos act, in its own part of the carry, by its own
+    number ``hp.toy.increment``."""
 
+    hparams = _ToyHParams
     metrics = {"toy/active_updates": np.int32(0)}
 
     def init(self, ppo, env_state, hp, key):
         return env_state, jnp.zeros((), jnp.int32)
 
     def finish(self, ppo, state, restart_carry, hp, update_idx):
-        state = state + (update_idx < hp.demo.updates).astype(jnp.int32)
+        state = state + (update_idx < hp.demo.updates).astype(jnp.int32) * hp.toy.increment
         return state, {"toy/active_updates": state}
 
 
 def test_a_new_strategy_is_one_class_and_one_registry_line(monkeypatch):
     monkeypatch.setitem(D.STRATEGIES, "toy", _CountActiveUpdates())
+    # Its numbers are settings like any other: a default, a rule, a flat name, a sweep axis.
+    assert hparam_rules()["toy_increment"] == Rule(integer=True, low=0, high=100)
+    assert int(HParams.create().toy.increment) == 1
+    with pytest.raises(ValueError, match=r"^HParams\.toy_increment must be an integer in \[0, 100\]"):
+        HParams.create(toy_increment=101)
     cfg = dataclasses.replace(CONFIG, demo_strategy="toy", num_updates=4, bc_steps=0, critic_steps=0)
-    out = jax.jit(make_ppo(_bank(), cfg, _demos()).train)(jax.random.key(0), HP.replace(demo_updates=2))
-    np.testing.assert_array_equal(out.metrics["toy/active_updates"], [1, 2, 2, 2])
-    assert int(out.carry.strategy_state["toy"]) == 2
+    out = jax.jit(make_ppo(_bank(), cfg, _demos()).train)(
+        jax.random.key(0), HP.replace(demo_updates=2, toy_increment=3)
+    )
+    np.testing.assert_array_equal(out.metrics["toy/active_updates"], [3, 6, 6, 6])
+    assert int(out.carry.strategy_state["toy"]) == 6
     assert out.metrics["demo/rows"].shape == (4,)  # PPO's own metrics as always
+    monkeypatch.undo()
+    assert "toy_increment" not in hparam_rules() and "toy" not in HParams.create().strategies
 
 
 # --- the window env: demo start states are valid simulator states ----------------------------------

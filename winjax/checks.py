@@ -1,7 +1,7 @@
 """What each numeric setting may hold (`Rule`), checked with one message format for every config.
 
 A config lists a `Rule` per numeric field and checks them where it is made (``__post_init__``, or
-`winjax.ppo.config.HParams.create` and ``replace``), so a bad value is refused with a line that names
+`winjax.ppo.hparams.HParams.create` and ``replace``), so a bad value is refused with a line that names
 the field, says what is allowed and shows what was found::
 
     PPOConfig.num_envs must be an integer >= 1, got -4
@@ -146,3 +146,10 @@ FINITE = Rule()
 FRACTION = Rule(low=0.0, high=1.0)
 COUNT = Rule(integer=True, low=1)  # one or more
 SIZE = Rule(integer=True, low=0)  # zero or more
+I32_SIZE = Rule(integer=True, low=0, high=I32_MAX)  # zero or more, held by an int32
+
+
+def hparam(default: float, rule: Rule, doc: str):
+    """A field of `winjax.ppo.hparams.HParams` or of a strategy's group of it: its default, rule and
+    meaning, declared once (a `dataclasses.field` with them as metadata)."""
+    return dataclasses.field(metadata={"default": default, "rule": rule, "doc": doc})

@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 
+from winjax.runtime import HelpFormatter
+
 
 def check_options(args, names: str) -> None:
     """Each option of ``names`` (space-separated ``dest`` names) must be a count >= 1, or a list of them."""
@@ -37,20 +39,10 @@ def cmd_render(args) -> int:
 
 
 def cmd_bench_env(args) -> int:
-    check_options(args, "batch steps")
+    check_options(args, "batch steps reps contacts_per_env")
     from winjax.bench import env_throughput
 
-    argv = [
-        "--backend",
-        args.backend,
-        "--impl",
-        args.impl,
-        "--steps",
-        str(args.steps),
-        "--batch",
-        *map(str, args.batch),
-    ]
-    env_throughput.main([*argv, "--out", args.out])
+    env_throughput.run(args)
     return 0
 
 
@@ -77,14 +69,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="winjax",
         description="Train a KUKA iiwa to pick up and install a window.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser(
         "render",
         help="render the construction site to a PNG",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     r.add_argument("--out", default="out/scene.png", help="PNG to write (cameras side by side)")
     r.add_argument("--cameras", nargs="+", default=["overview", "closeup"], help="named cameras of the scene")
@@ -93,26 +85,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="the start state drawn (env.reset key)")
     r.set_defaults(fn=cmd_render)
 
-    b = sub.add_parser("bench", help="benchmarks", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b = sub.add_parser("bench", help="benchmarks", formatter_class=HelpFormatter)
     bsub = b.add_subparsers(dest="bench", required=True)
-    be = bsub.add_parser(
-        "env",
-        help="environment steps/s against batch size",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    be.add_argument("--backend", choices=("c", "mjx"), default="c", help="physics backend")
-    be.add_argument("--impl", choices=("jax", "warp"), default="jax", help="MJX implementation")
-    be.add_argument("--batch", type=int, nargs="+", default=[16, 64], help="batch sizes, a row each")
-    be.add_argument("--steps", type=int, default=100, help="control steps per timed call")
-    be.add_argument("--out", default=os.path.join("runs", "env_throughput.json"), help="JSON results path")
-    be.set_defaults(fn=cmd_bench_env)
+    from winjax.bench import env_throughput, train_throughput
 
-    from winjax.bench import train_throughput
+    be = bsub.add_parser("env", help="environment steps/s against batch size", formatter_class=HelpFormatter)
+    env_throughput.add_arguments(be).set_defaults(fn=cmd_bench_env)
 
     bt = bsub.add_parser(
         "train",
         help="PPO env steps/s, learning included, against the rollout alone and brax's PPO",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     train_throughput.add_arguments(bt).set_defaults(fn=cmd_bench_train)
 
@@ -121,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     bp = bsub.add_parser(
         "publish",
         help="copy a result (and its plots) into benchmarks/results and list it in the index",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     bp.add_argument("result", help="a result JSON a benchmark wrote (under runs/ by default)")
     bp.add_argument("id", help="the published name: lower-case words joined by '_', e.g. full_shaped_h100")
@@ -148,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
             name,
             help=_summary(text),
             add_help=False,
-            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            formatter_class=HelpFormatter,
         )
     return p
 

@@ -1,7 +1,9 @@
-"""Process set-up that must happen before JAX starts; called by entry points, never on import."""
+"""Process set-up that must happen before JAX starts, called by entry points, never on import; and the
+command lines' help format."""
 
 from __future__ import annotations
 
+import argparse
 import importlib.metadata
 import os
 
@@ -58,3 +60,13 @@ def enable_compilation_cache(choice: str | None = None) -> str | None:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return path
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's help with each option's default, except where the default is None: those options
+    say in their own help what they fall back on (``default: the preset's``)."""
+
+    def _get_help_string(self, action):
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)

@@ -94,11 +94,11 @@ EVAL_DESCRIPTION = "Evaluate a checkpoint's deterministic policy."
 
 def _hparams_type(hp):
     """A dataclass of `HParams`' flat fields with ``hp``'s values as defaults, for the command line."""
-    from winjax.ppo.config import HPARAM_RULES, hparam_docs
+    from winjax.ppo.hparams import hparam_docs, hparam_rules
 
     docs = hparam_docs()
     fields = []
-    for name, rule in HPARAM_RULES.items():
+    for name, rule in hparam_rules().items():
         kind = int if rule.integer else float
         # The float32 value's shortest decimal: 0.99, not 0.9900000095367432 (the same float32).
         value = kind(np.format_float_positional(np.asarray(getattr(hp, name))[()], trim="-"))

@@ -4,13 +4,12 @@ flags."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 
 from winjax.bench.provenance import RUNS_DIR
 from winjax.experiments.spec import PRESETS, preset
-from winjax.runtime import enable_compilation_cache
+from winjax.runtime import HelpFormatter, enable_compilation_cache
 
 PRESET_NAMES = tuple(PRESETS)
 
@@ -21,7 +20,7 @@ def add_parser(sub) -> None:
         help="wall-clock to convergence: M1 against M2 over seeds, demos and N, with peers",
         description="Trains every agent of a preset (settings x seeds, vmapped), reads time to threshold "
         "off fixed-criteria evals, prints a report and writes JSON and plots.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     c.add_argument("--preset", default="shaped-cpu-quick", choices=PRESET_NAMES, help="benchmark set-up")
     c.add_argument(

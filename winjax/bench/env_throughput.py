@@ -228,13 +228,14 @@ def bench_bare_replay(env, batch: int, steps: int, reps: int) -> dict:
     return {"run_s": best, "physics_steps_per_s": batch * len(calls) * sub / best, "calls": len(calls)}
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--backend", choices=("c", "mjx"), default="c")
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Adds the benchmark's options to ``p`` (this module's command line and ``winjax bench env``);
+    returns it."""
+    p.add_argument("--backend", choices=("c", "mjx"), default="c", help="physics backend")
     p.add_argument("--impl", choices=("jax", "warp"), default="jax", help="MJX implementation")
-    p.add_argument("--batch", type=int, nargs="+", default=[1, 16, 64, 256])
+    p.add_argument("--batch", type=int, nargs="+", default=[1, 16, 64, 256], help="batch sizes, a row each")
     p.add_argument("--steps", type=int, default=100, help="control steps per timed call")
-    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--reps", type=int, default=3, help="timed calls per row (the best counts)")
     p.add_argument("--contacts-per-env", type=int, default=24, help="MJX Warp contact buffer per env")
     p.add_argument("--no-bare", action="store_true", help="skip the bare mjx.step / rollout comparison")
     p.add_argument(
@@ -246,7 +247,16 @@ def main(argv=None):
     )
     p.add_argument("--xla-default", action="store_true", help="keep XLA's default CPU fusion emitters")
     p.add_argument("--out", default=provenance.default_out("env_throughput.json"), help="JSON results path")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    return run(add_arguments(p).parse_args(argv))
+
+
+def run(args) -> dict:
+    """The benchmark for parsed options (`add_arguments`); prints a table, writes JSON."""
     if not args.xla_default:
         # Before JAX starts: the legacy XLA:CPU fusion route keeps MJX usable on a CPU (docs/findings.md).
         from winjax.runtime import prepare_jax_runtime

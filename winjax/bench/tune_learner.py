@@ -75,7 +75,8 @@ def main(argv=None) -> int:
     from winjax.experiments.run import warp_sized_for
     from winjax.experiments.stats import first_sustained
     from winjax.ppo import driver
-    from winjax.ppo.config import HParams, PPOConfig
+    from winjax.ppo.config import PPOConfig
+    from winjax.ppo.hparams import HParams
     from winjax.ppo.run_config import RunConfig
 
     grid = list(itertools.product(args.lr, args.gamma, args.log_std, args.ent_coef))

@@ -7,6 +7,8 @@ import json
 import os
 import sys
 
+from winjax.runtime import HelpFormatter
+
 
 def _env(max_steps: int):
     from winjax.demos.bundled import bundled_env_config
@@ -204,7 +206,7 @@ def add_demos_subcommands(subparsers, record_web=None) -> argparse.ArgumentParse
     ``record_web``, if given, is ``(add_options, command)``: ``record`` gets the options, and
     ``record --web`` runs the command (the browser recorder, a layer above this one).
     """
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
     p = subparsers.add_parser(
         "demos", help="record, check, import, export and convert demonstrations", formatter_class=fmt
     )

@@ -116,7 +116,7 @@ def curriculum(w: dict) -> dict:
     for g in w["groups"]:
         for r in g["update_rows"]:
             setting, _ = w["agents"][g["agents"][r["seed"]]]
-            if setting.demo is None or "reset" not in setting.strategy.split("+"):
+            if setting.demo is None or "reset" not in setting.strategy.partition("@")[0].split("+"):
                 continue
             rows.setdefault(setting.name, {}).setdefault(r["update"], []).append(r)
     out = {}

@@ -26,7 +26,7 @@ from winjax.experiments import curves, record, stats
 from winjax.experiments.analysis import PEERS, agent_times, analyse, peer_ratio
 from winjax.experiments.report import report, solo_line
 from winjax.experiments.spec import ConvergencePreset, Setting
-from winjax.ppo.config import HParams
+from winjax.ppo.hparams import HParams
 
 WARP_CONTACTS_PER_ENV = 24
 
@@ -73,10 +73,9 @@ def agent_hparams(p: ConvergencePreset, settings: Sequence[Setting]) -> list[HPa
     out = []
     for s in settings:
         n = 0 if s.demo is None else s.n
+        hp = p.hp.replace(**p.hp_changes(s.strategy)) if s.demo is not None else p.hp
         out.append(
-            p.hp.replace(
-                demo_updates=jnp.asarray(n, jnp.int32), demo_index=jnp.asarray(s.demo or 0, jnp.int32)
-            )
+            hp.replace(demo_updates=jnp.asarray(n, jnp.int32), demo_index=jnp.asarray(s.demo or 0, jnp.int32))
         )
     return out
 
@@ -101,8 +100,8 @@ def run_group(
     env, p: ConvergencePreset, hps: list[HParams], demos, seed: int, progress: bool, programs=None, log=print
 ) -> dict:
     """One compiled program over ``len(hps)`` agents; returns their eval curves and the clock."""
-    from winjax.ppo.config import stack_hparams
     from winjax.ppo.driver import train
+    from winjax.ppo.hparams import stack_hparams
 
     t0 = time.perf_counter()
     result = train(
@@ -167,7 +166,9 @@ def run_winjax(p: ConvergencePreset, seed: int = 0, progress: bool = True, log=p
         )
     # Every strategy in one program: compiled for their union, each agent's HParams switch off what
     # its own strategy lacks (winjax.ppo.demo.hparams_for), so strategies vmap like seeds and N.
-    names = {st: dataclasses.replace(p.ppo, demo_strategy=st).demo_strategies for st in p.strategies}
+    names = {
+        st: dataclasses.replace(p.ppo, demo_strategy=p.composition(st)).demo_strategies for st in p.strategies
+    }
     union = union_strategy(list(names.values()))
     hps = [hparams_for(hp, names[s.strategy], union) for hp, (s, _) in zip(hps, agents, strict=True)]
     group_preset = dataclasses.replace(p, ppo=dataclasses.replace(p.ppo, demo_strategy=union))

@@ -12,7 +12,8 @@ from collections.abc import Sequence
 
 from winjax.env.config import EnvConfig
 from winjax.ppo import presets as training
-from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.config import PPOConfig
+from winjax.ppo.hparams import HParams
 from winjax.ppo.run_config import RunConfig
 
 
@@ -95,6 +96,9 @@ class ConvergencePreset:
             setting is labelled with the first.
         strategy_n: ``(strategy, N)`` pairs: a strategy that runs at its own N instead of
             ``n_values`` (a curriculum runs for as long as it needs, not for the paper's 20 updates).
+        variants: ``(name, ((hparam, value), ...))`` pairs: a strategy written ``composition@name``
+            in ``strategies`` runs that composition with these `HParams` changes on top of ``hp`` (flat
+            names), so settings of one strategy compare side by side in the same program.
     """
 
     name: str
@@ -118,6 +122,26 @@ class ConvergencePreset:
     paper_seed0: bool = False
     strategies: tuple[str, ...] = ("paper",)
     strategy_n: tuple[tuple[str, int], ...] = ()
+    variants: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
+
+    def __post_init__(self):
+        known = dict(self.variants)
+        for st in self.strategies:
+            _, _, variant = st.partition("@")
+            if variant and variant not in known:
+                raise ValueError(
+                    f"ConvergencePreset.strategies: {st!r} names variant {variant!r}, which "
+                    f"ConvergencePreset.variants does not define (it has {sorted(known) or 'none'})"
+                )
+
+    def composition(self, strategy: str) -> str:
+        """The strategy composition a ``strategies`` entry runs (``recompute+reset@short``: ``recompute+reset``)."""
+        return strategy.partition("@")[0]
+
+    def hp_changes(self, strategy: str) -> dict[str, float]:
+        """The `HParams` changes of a ``strategies`` entry's variant (none without ``@``)."""
+        variant = strategy.partition("@")[2]
+        return dict(dict(self.variants)[variant]) if variant else {}
 
     def settings(self) -> list[Setting]:
         own = dict(self.strategy_n)
@@ -331,12 +355,17 @@ def _paper_task_strategies() -> ConvergencePreset:
         "paper-task-strategies",
         "the paper's task: M1, the paper's strategy (N = 20) and the adaptive reverse-then-forward "
         "curriculum from demo states with the demo rows in every batch (recompute+dapg+reset, N = 500), "
-        "10 seeds x ten demonstrations, in one program",
+        "as it is and paced to the task's time, 10 seeds x ten demonstrations, in one program",
         # Without demo rows in the batch the frontier stalled 5 % back from installation on a CPU
         # run of demo 0 (success from it about 0.2 for 200 updates); with them it walked back 44 %.
-        strategies=("paper", "recompute+dapg+reset"),
-        strategy_n=(("recompute+dapg+reset", 500),),
+        strategies=("paper", "recompute+dapg+reset", "recompute+dapg+reset@paced"),
+        strategy_n=(("recompute+dapg+reset", 500), ("recompute+dapg+reset@paced", 500)),
         hp=_CURRICULUM,
+        # A person's demonstration takes 6,000-8,000 steps for what the arm can do in about 100: the
+        # paced curriculum gives a demo-started episode 300 steps plus a tenth of the demo's remaining
+        # steps, so an episode that fails ends soon, and moves the frontier half as far each time.
+        variants=(("paced", (("reset_pace", 0.1), ("reset_horizon", 300), ("reset_step", 160))),),
+        max_agents=310,
         budget_minutes=5.0,
     )
 

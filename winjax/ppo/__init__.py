@@ -3,8 +3,9 @@
 ``make_train(env, config, demos)(key, hparams)`` is a whole run; ``make_ppo`` gives its pieces.
 """
 
-from winjax.ppo.config import HParams, PPOConfig, stack_hparams
+from winjax.ppo.config import PPOConfig
 from winjax.ppo.demo import LOG_PROB_PAPER, DemoRows, DemoSet, demo_set_from_episodes
+from winjax.ppo.hparams import HParams, stack_hparams
 from winjax.ppo.losses import Batch, Gae, LossStats, compute_gae, masked_mean, normalize_advantage, ppo_loss
 from winjax.ppo.networks import ActionDist, Networks, Params, make_networks
 from winjax.ppo.normalize import ObsStats, init_obs_stats, normalize_obs, update_obs_stats

@@ -38,7 +38,8 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from winjax.env import registry
-from winjax.ppo.config import HPARAM_RULES, HParams, PPOConfig
+from winjax.ppo.config import PPOConfig
+from winjax.ppo.hparams import HParams, hparam_rules
 from winjax.ppo.train import PPO, Carry, LearnerState, make_ppo
 from winjax.types import EnvState
 
@@ -84,14 +85,14 @@ def ppo_config_from_json(d: dict) -> PPOConfig:
 
 def hparams_to_json(hp: HParams) -> dict:
     """``{flat field name: value or [value per seed]}``."""
-    return {name: np.asarray(getattr(hp, name)).tolist() for name in HPARAM_RULES}
+    return {name: np.asarray(getattr(hp, name)).tolist() for name in hparam_rules()}
 
 
 def hparams_from_json(d: dict) -> HParams:
     template = HParams.create()
     shape = np.shape(d["policy_lr"])
     fields = {}
-    for name in HPARAM_RULES:
+    for name in hparam_rules():
         default = getattr(template, name)
         # A field added after the checkpoint was written takes its default (per seed).
         value = d[name] if name in d else np.broadcast_to(np.asarray(default), shape)

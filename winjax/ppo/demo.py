@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from winjax.ppo.config import HParams
 from winjax.ppo.losses import Batch, compute_gae
 from winjax.ppo.networks import Networks
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
 
 LOG_PROB_PAPER = math.log(0.75)
 """The paper's stored log-probability of every demonstrated action."""

@@ -43,9 +43,10 @@ from winjax.ppo.callbacks import (
     as_callbacks,
     nonfinite_warnings,
 )
-from winjax.ppo.config import HParams, PPOConfig, check_hparams, stack_hparams
+from winjax.ppo.config import PPOConfig
 from winjax.ppo.demo import DemoSet
 from winjax.ppo.evaluation import EvalMetrics, evaluate_seeds
+from winjax.ppo.hparams import HParams, check_hparams, stack_hparams
 from winjax.ppo.run_config import RunConfig
 from winjax.ppo.sharding import (
     ENV_AXIS,

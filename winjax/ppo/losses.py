@@ -6,14 +6,18 @@ checked against numbers worked out by hand; `ppo_loss` only adds the network cal
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
-from winjax.ppo.config import HParams
 from winjax.ppo.networks import Networks, Params
 from winjax.ppo.normalize import ObsStats
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
 
 
 @struct.dataclass

@@ -17,7 +17,8 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 
 from winjax.env.config import EnvConfig
-from winjax.ppo.config import HPARAM_RULES, HParams, PPOConfig
+from winjax.ppo.config import PPOConfig
+from winjax.ppo.hparams import HParams, hparam_rules
 from winjax.ppo.run_config import RUN_RULES, RunConfig
 
 __all__ = ["RUN_RULES", "Preset", "RunConfig", "apply_overrides", "describe", "preset"]
@@ -188,7 +189,7 @@ def _build_dataclass(obj, settings: dict, prefix: str):
 
 
 def _build_hparams(hp: HParams, settings: dict) -> HParams:
-    names = list(HPARAM_RULES)
+    names = list(hparam_rules())
     changes = {}
     for name, text in settings.items():
         where = f"hp.{name}"
@@ -196,7 +197,7 @@ def _build_hparams(hp: HParams, settings: dict) -> HParams:
             raise _unknown(name, names, where)
         dtype = getattr(hp, name).dtype
         changes[name] = _parse(text, int if jnp.issubdtype(dtype, jnp.integer) else float, where)
-    return hp.replace(**changes)  # which checks the values (`winjax.ppo.config.HPARAM_RULES`)
+    return hp.replace(**changes)  # which checks the values (`winjax.ppo.hparams.hparam_rules`)
 
 
 SECTIONS = ("env", "ppo", "hp", "run")

@@ -23,8 +23,9 @@ import optax
 from flax import struct
 
 from winjax.ppo import strategies as S
-from winjax.ppo.config import HParams, PPOConfig, check_hparams
+from winjax.ppo.config import PPOConfig
 from winjax.ppo.demo import DemoRows, DemoSet, prepare_rows
+from winjax.ppo.hparams import HParams, check_hparams
 from winjax.ppo.losses import (
     Batch,
     LossStats,

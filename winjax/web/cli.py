@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from winjax.runtime import HelpFormatter
+
 WEB_OUT = os.path.join("demos", "web")
 
 
@@ -89,7 +91,7 @@ def cmd_view(args) -> int:
 
 
 def add_view_parser(subparsers) -> argparse.ArgumentParser:
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
     v = subparsers.add_parser(
         "view",
         help="watch a checkpoint's deterministic rollout or a demonstration in a browser page",

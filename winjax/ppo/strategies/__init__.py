@@ -16,8 +16,8 @@ A new strategy is one module with a subclass of `Strategy` and one line in `STRA
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-from winjax.ppo.config import HParams
 from winjax.ppo.strategies.base import Restart, Strategy
 from winjax.ppo.strategies.dapg import Dapg, dapg_term, dapg_weight
 from winjax.ppo.strategies.reset import (
@@ -43,6 +43,9 @@ from winjax.ppo.strategies.slot import (
     recompute_fields,
     sample_slot,
 )
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
 
 # The order hooks run in (and loss terms add up in) within an update.
 STRATEGIES: dict[str, Strategy] = {

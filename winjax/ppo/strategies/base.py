@@ -26,16 +26,19 @@ compositions (`winjax.ppo.strategies.hparams_for`).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 from flax import struct
 
-from winjax.ppo.config import HParams, PPOConfig
+from winjax.ppo.config import PPOConfig
 from winjax.ppo.losses import Batch
 from winjax.ppo.networks import Params
 from winjax.ppo.normalize import ObsStats
 from winjax.types import Env, EnvState
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
 
 Metrics = dict[str, jax.Array]
 
@@ -61,10 +64,13 @@ class Strategy:
             (starts episodes from demo states; at most one), ``"loss"`` (adds a loss term) or
             ``"added"`` (anything else).
         metrics: its metric names and their values in a run without it.
+        hparams: its numbers, a `flax.struct.dataclass` of `winjax.checks.hparam` fields, which
+            become the group ``hp.<its name in STRATEGIES>`` of `HParams` (None: it has none).
         off: `HParams` fields (flat names) and values that switch it off in a union program.
     """
 
     kind = "added"
+    hparams: type | None = None
     metrics: Mapping[str, Any] = {}
     off: Mapping[str, float] = {}
 

@@ -2,13 +2,32 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
-from winjax.ppo.config import HParams
+from winjax.checks import FRACTION, NONNEGATIVE, hparam
 from winjax.ppo.losses import masked_mean
 from winjax.ppo.strategies.base import Strategy
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
+
+
+@struct.dataclass
+class DapgHParams:
+    """``hp.dapg``: the ``dapg`` strategy's demo log-likelihood term."""
+
+    lambda0: jax.Array = hparam(
+        0.01,
+        NONNEGATIVE,
+        "``dapg``: the demo log-likelihood term's weight is ``λ0 · λ1^k`` at update k (defaults 0.01 and "
+        "0.95: ``lam_0``/``lam_1`` of the hand_dapg configs of mjrl's DAPG).",
+    )
+    lambda1: jax.Array = hparam(0.95, FRACTION, "``dapg``: λ1, the per-update decay of that weight.")
 
 
 def dapg_weight(hp: HParams, update_idx: jax.Array) -> jax.Array:
@@ -27,6 +46,7 @@ class Dapg(Strategy):
     """Adds `dapg_term` on all the run's valid demo rows, every minibatch step."""
 
     kind = "loss"
+    hparams = DapgHParams
     metrics = {"dapg/loss": np.float32(0.0), "dapg/weight": np.float32(0.0)}
     off = {"dapg_lambda0": 0.0}
 

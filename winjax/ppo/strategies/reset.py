@@ -8,15 +8,69 @@ state the starts widen to the task's own (`ResetState`, `reset_hook`, `advance_c
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from winjax.ppo.config import HParams
+from winjax.checks import FRACTION, I32_MAX, I32_SIZE, Rule, hparam
 from winjax.ppo.demo import DemoSet
 from winjax.ppo.strategies.base import Restart, Strategy
 from winjax.types import EnvState
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
+
+
+@struct.dataclass
+class ResetHParams:
+    """``hp.reset``: the ``reset`` strategy's reverse-then-forward curriculum."""
+
+    fraction: jax.Array = hparam(
+        0.5,
+        FRACTION,
+        "``reset``: p_0, the fraction of auto-resets that start at the curriculum's frontier while it "
+        "moves back; it falls to 0 over the forward phase, and is 0 once ``k >= N``.",
+    )
+    threshold: jax.Array = hparam(
+        0.5,
+        FRACTION,
+        "``reset``: success rate from the frontier at which it moves ``reset_step`` demo steps "
+        "backwards (or, at the demo's first state, the forward phase begins).",
+    )
+    step: jax.Array = hparam(10, I32_SIZE, "``reset``: demo steps the frontier moves back each time.")
+    window: jax.Array = hparam(
+        0,
+        I32_SIZE,
+        "``reset``: each demo-started env begins at its own demo step, uniform in ``[start, start + "
+        "reset_window]`` (clipped to the demo), so a rollout's demo starts spread over the part of the "
+        "demo already learned; 0: all begin at the start.",
+    )
+    min_episodes: jax.Array = hparam(
+        1,
+        Rule(integer=True, low=1, high=I32_MAX),
+        "``reset``: demo-started episodes that must have ended at a frontier before its success rate counts.",
+    )
+    horizon: jax.Array = hparam(
+        0,
+        Rule(integer=True, low=0, high=I32_MAX, note="0: the env's own max_steps"),
+        "``reset``: a demo-started episode is truncated after this many steps more than ``reset_pace`` "
+        "times the steps the demo took from its start state (0: the env's own ``max_steps``).",
+    )
+    pace: jax.Array = hparam(
+        1.0,
+        Rule(low=0.0, high=1.0),
+        "``reset``: the share of the demo's own remaining steps a demo-started episode is given on top "
+        "of ``reset_horizon`` (1: all of them; a person's demonstration is many times slower than the "
+        "task needs, and an episode that fails runs to its horizon).",
+    )
+    forward: jax.Array = hparam(
+        20,
+        Rule(integer=True, low=1, high=I32_MAX),
+        "``reset``: updates over which the forward phase widens the starts to the task's own.",
+    )
 
 
 @struct.dataclass
@@ -109,9 +163,9 @@ def demo_start_state(
     curriculum's demo states (`demo_start_indices`).
 
     With ``hp.reset.horizon > 0`` such an episode is truncated (and bootstrapped) after
-    ``reset_horizon`` steps more than the demo took from its start state: an episode from near the
-    end of a demo is short, so the envs come back to the frontier often even when the task's own
-    episodes are long (the paper's 3000 steps)."""
+    ``reset_horizon`` steps more than ``reset_pace`` times the steps the demo took from its start
+    state: an episode from near the end of a demo is short, so the envs come back to the frontier
+    often even when the task's own episodes are long (the paper's 3000 steps)."""
     key_index, key_env = jax.random.split(key)
     indices = demo_start_indices(demos, hp, back, key_index, num_envs)
     starts = jax.tree.map(lambda x: x[hp.demo.index][indices], demos.starts)
@@ -120,7 +174,9 @@ def demo_start_state(
     max_steps = getattr(getattr(env, "config", None), "max_steps", None)
     if max_steps is None:
         return state
-    horizon = jnp.minimum(hp.reset.horizon + (last_start(demos, hp) - indices), max_steps)
+    remaining = (last_start(demos, hp) - indices).astype(jnp.float32)
+    paced = jnp.floor(hp.reset.pace * remaining).astype(jnp.int32)
+    horizon = jnp.minimum(hp.reset.horizon + paced, max_steps)
     step = jnp.where(hp.reset.horizon > 0, max_steps - horizon, state.step).astype(state.step.dtype)
     return state.replace(step=step)
 
@@ -220,6 +276,7 @@ class Reset(Strategy):
     """The curriculum: its carry part is a `ResetState`; it restarts episodes in the rollout."""
 
     kind = "start"
+    hparams = ResetHParams
     metrics = {
         "reset/starts": np.int32(0),
         "reset/ended": np.int32(0),

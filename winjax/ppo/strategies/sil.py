@@ -6,9 +6,24 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
+from winjax.checks import NONNEGATIVE, hparam
 from winjax.ppo.losses import masked_mean
 from winjax.ppo.strategies.base import Strategy
+
+
+@struct.dataclass
+class SilHParams:
+    """``hp.sil``: the ``sil`` strategy's self-imitation loss."""
+
+    coef: jax.Array = hparam(1.0, NONNEGATIVE, "``sil``: weight of the self-imitation loss.")
+    value_coef: jax.Array = hparam(
+        0.01,
+        NONNEGATIVE,
+        "``sil``: β, weight of its value term ``(β/2) E[((G - V)+)^2]`` (0.01 as in "
+        "junhyukoh/self-imitation-learning).",
+    )
 
 
 def sil_terms(
@@ -47,6 +62,7 @@ class Sil(Strategy):
     """``sil_coef · (policy term + sil_value_coef · value term)`` of `sil_terms` while ``k < N``."""
 
     kind = "loss"
+    hparams = SilHParams
     metrics = {"sil/loss": np.float32(0.0), "sil/rows": np.float32(0.0)}
     off = {"sil_coef": 0.0}
 

@@ -15,18 +15,22 @@ for bit).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import struct
 
-from winjax.ppo.config import HParams
 from winjax.ppo.demo import DemoRows
 from winjax.ppo.losses import Batch, compute_gae, masked_mean
 from winjax.ppo.networks import Networks, Params
 from winjax.ppo.normalize import ObsStats
 from winjax.ppo.strategies.base import Strategy
+
+if TYPE_CHECKING:
+    from winjax.ppo.hparams import HParams
 
 
 def sample_slot(
