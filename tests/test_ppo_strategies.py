@@ -172,6 +172,35 @@ def test_reset_starts_spread_over_the_window():
     assert starts(1, 10) == {0, 1}
 
 
+@struct.dataclass
+class _Started:
+    step: jax.Array
+    start: jax.Array
+
+
+def test_demo_started_episodes_get_the_paced_horizon():
+    """A demo start ``r`` demo steps before the demo's end is given ``reset_horizon + floor(pace * r)``
+    steps (at most the env's own ``max_steps``): its step counter starts that far before the limit."""
+    from types import SimpleNamespace
+
+    demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.arange(6.0)[None])
+    env = SimpleNamespace(
+        config=SimpleNamespace(max_steps=50),
+        start_from=lambda start, key: _Started(step=jnp.zeros((), jnp.int32), start=start),
+    )
+
+    def steps_left(**hp):
+        hp = HParams.create(reset_window=5, **hp)
+        state = D.demo_start_state(env, demos, hp, jnp.int32(5), jax.random.key(0), 64)
+        left = 50 - np.asarray(state.step)
+        return {int(5 - i): int(k) for i, k in zip(np.asarray(state.start), left, strict=True)}
+
+    assert steps_left(reset_horizon=10) == {r: 10 + r for r in range(6)}  # pace 1: the demo's own time
+    assert steps_left(reset_horizon=10, reset_pace=0.5) == {r: 10 + r // 2 for r in range(6)}
+    assert steps_left(reset_horizon=48) == {r: min(48 + r, 50) for r in range(6)}  # capped at max_steps
+    assert set(steps_left(reset_horizon=0).values()) == {50}  # 0: the env's own episodes
+
+
 def test_episode_success_marks_rows_of_successful_episodes():
     # One env: an episode ending in +1 at t=1, one truncated at t=3, one still running at t=4.
     reward = jnp.array([[0.0], [1.0], [0.0], [1.0], [0.0]])

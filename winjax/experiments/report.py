@@ -35,12 +35,13 @@ def report(p: ConvergencePreset, results: dict) -> str:
     a = results["analysis"]
     for crit, per in a["settings"].items():
         lines.append(f"\n## time to threshold '{crit}' in {a['unit']} (IQM / median with 95% CI; censored)")
+        col = max([26, *map(len, per)])
         lines.append(
-            f"{'setting':<26} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
+            f"{'setting':<{col}} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
         )
         for setting, e in per.items():
             s = e["summary"]
-            row = f"{setting:<26} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
+            row = f"{setting:<{col}} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
             if "speedup_iqm" in e:
                 row += f" {_ratio(e['speedup_iqm'], 6)} {_f2(e['p_improvement']['p']):>8}  {e['verdict']}"
             lines.append(row)
@@ -49,8 +50,9 @@ def report(p: ConvergencePreset, results: dict) -> str:
         strat = a.get("strategies", {}).get(crit, {})
         if len({k.rsplit(" N", 1)[0] for k in strat}) > 1:
             lines.append("strategies (M2 runs pooled over demonstrations; speed-up = IQM ratio, 95% CI):")
+            width = max([24, *map(len, strat)])
             for k, e in strat.items():
-                row = f"  {k:<24} vs M1 {_ratio(e['vs_M1'], 5)}"
+                row = f"  {k:<{width}} vs M1 {_ratio(e['vs_M1'], 5)}"
                 if "vs_paper" in e:
                     row += f"  vs paper {_ratio(e['vs_paper'], 5)}"
                 lines.append(row + f"  per demo vs M1 {e['counts_vs_M1']}")
