@@ -147,7 +147,8 @@ class ConvergencePreset:
         own = dict(self.strategy_n)
         out = [Setting(None, 0, self.strategies[0])]
         for st in self.strategies:
-            ns = (own[st],) if st in own else self.n_values
+            n = own.get(st, own.get(self.composition(st)))  # a variant runs at its composition's N
+            ns = (n,) if n is not None else self.n_values
             out += [Setting(d, n, st) for d in self.demos for n in ns]
         return out
 
@@ -350,6 +351,20 @@ _CURRICULUM = dict(
 )
 
 
+# A person's demonstration takes 6,000-8,000 steps for what the arm can do in about 100: the paced
+# curriculum gives a demo-started episode 300 steps plus a tenth of the demo's remaining steps, so an
+# episode that fails ends soon, and moves the frontier half as far each time. On a CPU run of demo 0
+# both stalled where the demo holds the window about 20 cm from its opening for thousands of steps:
+# ``paced-dapg`` keeps DAPG's demo term at its first weight throughout the curriculum, ``paced-loose``
+# moves the frontier at a success rate of 0.3.
+_PACED = (("reset_pace", 0.1), ("reset_horizon", 300), ("reset_step", 160))
+_VARIANTS = (
+    ("paced", _PACED),
+    ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
+    ("paced-loose", (*_PACED, ("reset_threshold", 0.3))),
+)
+
+
 def _paper_task_strategies() -> ConvergencePreset:
     return _paper_task_preset(
         "paper-task-strategies",
@@ -359,12 +374,9 @@ def _paper_task_strategies() -> ConvergencePreset:
         # Without demo rows in the batch the frontier stalled 5 % back from installation on a CPU
         # run of demo 0 (success from it about 0.2 for 200 updates); with them it walked back 44 %.
         strategies=("paper", "recompute+dapg+reset", "recompute+dapg+reset@paced"),
-        strategy_n=(("recompute+dapg+reset", 500), ("recompute+dapg+reset@paced", 500)),
+        strategy_n=(("recompute+dapg+reset", 500),),
         hp=_CURRICULUM,
-        # A person's demonstration takes 6,000-8,000 steps for what the arm can do in about 100: the
-        # paced curriculum gives a demo-started episode 300 steps plus a tenth of the demo's remaining
-        # steps, so an episode that fails ends soon, and moves the frontier half as far each time.
-        variants=(("paced", (("reset_pace", 0.1), ("reset_horizon", 300), ("reset_step", 160))),),
+        variants=_VARIANTS,
         max_agents=310,
         budget_minutes=5.0,
     )
@@ -422,18 +434,19 @@ def _paper_task_curriculum_cpu() -> ConvergencePreset:
     # 64 envs x 32 steps (410 K env steps per agent in 200 updates), evals of the full 3000 steps.
     return _paper_task_preset(
         "paper-task-curriculum-cpu",
-        "the paper's task on a 2-core CPU: M1, the paper's strategy, the curriculum and the "
-        "curriculum with demo rows, demonstration 0, 2 seeds, 200 updates",
+        "the paper's task on a 2-core CPU: M1, the paper's strategy, the curriculum, and the "
+        "curriculum with demo rows as it is and paced, demonstration 0, 2 seeds, 200 updates",
         env=dict(backend="c"),
         ppo=dict(_SHAPED, num_envs=64, num_updates=200),
         hp=_CURRICULUM,
         criteria=Criteria(eval_every=50, eval_episodes=8, patience=2),
         seeds=2,
         demos=(0,),
-        max_agents=8,
         paper_seed0=False,
-        strategies=("paper", "reset", "recompute+dapg+reset"),
+        strategies=("paper", "reset", "recompute+dapg+reset", "recompute+dapg+reset@paced"),
         strategy_n=(("reset", 200), ("recompute+dapg+reset", 200)),
+        variants=_VARIANTS,
+        max_agents=10,
     )
 
 
