@@ -129,8 +129,11 @@ def test_python_dash_m_winjax_is_the_winjax_command():
 
 
 def test_every_subcommand_help_lists_every_option_with_its_default():
-    """Walks the whole ``winjax`` parser tree: each option has a help text, so --help shows its default."""
+    """Walks the whole ``winjax`` parser tree: each option has a help text, so --help shows its default
+    (or, where the default is None, says in its help what it falls back on)."""
     import argparse
+
+    from winjax.runtime import HelpFormatter
 
     def walk(parser, path):
         yield path, parser
@@ -143,7 +146,7 @@ def test_every_subcommand_help_lists_every_option_with_its_default():
     for path, parser in walk(cli.build_parser(), ["winjax"]):
         seen.add(" ".join(path))
         if len(path) > 1:
-            assert parser.formatter_class is argparse.ArgumentDefaultsHelpFormatter, path
+            assert parser.formatter_class is HelpFormatter, path
         for action in parser._actions:
             if (
                 isinstance(action, (argparse._HelpAction, argparse._SubParsersAction))
