@@ -45,7 +45,8 @@ def add_parser(sub) -> None:
     c.add_argument(
         "--strategies",
         default=None,
-        help="comma-separated demo strategies to compare, e.g. paper,recompute (default: the preset's)",
+        help="comma-separated demo strategies to compare, e.g. paper,recompute or a preset's variant such as "
+        "recompute+dapg+reset@paced (default: the preset's)",
     )
     c.add_argument(
         "--backend",
@@ -175,7 +176,7 @@ def resolve(args):
         if not names:
             raise ValueError("--strategies must name at least one strategy")
         for name in names:  # raises naming the unknown or clashing part
-            check_strategies(dataclasses.replace(p.ppo, demo_strategy=name).demo_strategies)
+            check_strategies(dataclasses.replace(p.ppo, demo_strategy=p.composition(name)).demo_strategies)
         changes["strategies"] = names
     if args.with_brax and not args.solo_only:
         raise ValueError("--with-brax goes with --solo-only (the full run has brax unless --no-peers)")
