@@ -69,6 +69,9 @@ def test_configs_round_trip_through_json():
         assert a.dtype == b.dtype and np.asarray(a) == np.asarray(b)
     with pytest.raises(ValueError, match=r"PPOConfig has no field\(s\) \['warp'\]"):
         ckpt.ppo_config_from_json(dict(ckpt.ppo_config_to_json(cfg), warp=1))
+    # A number of a strategy this version does not register is refused, not dropped.
+    with pytest.raises(ValueError, match=r"HParams has no field\(s\) \['toy_increment'\]"):
+        ckpt.hparams_from_json(dict(ckpt.hparams_to_json(hp), toy_increment=3))
 
     env_config = EnvConfig(max_steps=7)
     config = json.loads(json.dumps(dataclasses.asdict(env_config)))

@@ -90,9 +90,16 @@ def hparams_to_json(hp: HParams) -> dict:
 
 def hparams_from_json(d: dict) -> HParams:
     template = HParams.create()
+    rules = hparam_rules()
+    unknown = sorted(set(d) - set(rules))
+    if unknown:
+        raise ValueError(
+            f"HParams has no field(s) {unknown}: the record was written by another version, or with a "
+            "strategy that is not registered (winjax.ppo.strategies.STRATEGIES)"
+        )
     shape = np.shape(d["policy_lr"])
     fields = {}
-    for name in hparam_rules():
+    for name in rules:
         default = getattr(template, name)
         # A field added after the checkpoint was written takes its default (per seed).
         value = d[name] if name in d else np.broadcast_to(np.asarray(default), shape)
