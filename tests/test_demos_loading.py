@@ -466,6 +466,7 @@ def test_a_file_of_demoset_rows_is_checked_and_traces_in_the_learner(tiny_run, t
     assert set(DEMOSET_FIELDS) == {f.name for f in dataclasses.fields(winjax.DemoSet)} - {
         "starts",
         "start_mask",
+        "start_progress",
     }
 
 

@@ -172,6 +172,28 @@ def test_reset_starts_spread_over_the_window():
     assert starts(1, 10) == {0, 1}
 
 
+def test_frontier_by_motion_skips_where_nothing_moves():
+    """With ``reset_by_motion`` the frontier steps along the demo's motion: a stretch where the person
+    holds still is crossed in one move."""
+    from winjax.demos.preprocess import motion_progress
+
+    # 10 states: moving 0 -> 3, still 3 -> 7, moving 7 -> 9 (one unit a step where it moves).
+    x = np.array([0, 1, 2, 3, 3, 3, 3, 3, 4, 5], np.float32)
+    progress = motion_progress(np.concatenate([x[:, None], np.zeros((10, 9), np.float32)], axis=1))
+    np.testing.assert_allclose(progress, x * 9 / 5, rtol=1e-6)
+    demos = _three_rows().replace(
+        start_mask=jnp.ones((1, 10), bool),
+        starts=jnp.arange(10.0)[None],
+        start_progress=jnp.asarray(progress)[None],
+    )
+    steps, motion = HParams.create(), HParams.create(reset_by_motion=1)
+    by_steps = [int(D.reset_start_index(demos, steps, jnp.int32(b))) for b in (0, 2, 4, 9)]
+    by_motion = [int(D.reset_start_index(demos, motion, jnp.int32(b))) for b in (0, 2, 4, 9)]
+    assert by_steps == [9, 7, 5, 0]
+    assert by_motion == [9, 8, 3, 0]  # 4 units back skips the still states 4-7 in one move
+    assert motion_progress(np.zeros((4, 10))).tolist() == [0, 1, 2, 3]  # nothing moves: steps
+
+
 @struct.dataclass
 class _Started:
     step: jax.Array

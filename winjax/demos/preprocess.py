@@ -220,6 +220,18 @@ def start_states(env, demos: Demos, e: int) -> dict[str, np.ndarray]:
     }
 
 
+def motion_progress(qpos: np.ndarray) -> np.ndarray:
+    """f32[T]: how far along its motion each of T states is, in steps: the path length so far of the
+    arm's joints (rad) and the window's position (m) (``qpos[:, :10]``), scaled to run from 0 to T - 1.
+    A stretch where nothing moves adds nothing; a demo that never moves counts its steps."""
+    q = np.asarray(qpos, np.float64)[:, :10]
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+    n = len(q)
+    if n < 2 or path[-1] <= 0.0:
+        return np.arange(n, dtype=np.float32)
+    return (path / path[-1] * (n - 1)).astype(np.float32)
+
+
 def to_demo_set(
     demos: Demos,
     max_delta,
@@ -294,7 +306,16 @@ def to_demo_set(
                 out[i, len(p[name]) :] = p[name][-1]  # padding repeats the last valid start
                 start_mask[i, : len(p[name])] = True
             fields[name] = jnp.asarray(out)
-        demo_set = demo_set.replace(starts=StartState(**fields), start_mask=jnp.asarray(start_mask))
+        progress = np.zeros((d, s_max), np.float32)
+        for i, p in enumerate(per_ep):
+            n = len(p["qpos"])
+            progress[i, :n] = motion_progress(p["qpos"])
+            progress[i, n:] = progress[i, n - 1]
+        demo_set = demo_set.replace(
+            starts=StartState(**fields),
+            start_mask=jnp.asarray(start_mask),
+            start_progress=jnp.asarray(progress),
+        )
     return demo_set, PreprocessInfo(
         kept=tuple(kept_all), clipped=tuple(clipped), method=method, action_source=action_source
     )

@@ -356,12 +356,14 @@ _CURRICULUM = dict(
 # episode that fails ends soon, and moves the frontier half as far each time. On a CPU run of demo 0
 # both stalled where the demo holds the window about 20 cm from its opening for thousands of steps:
 # ``paced-dapg`` keeps DAPG's demo term at its first weight throughout the curriculum, ``paced-loose``
-# moves the frontier at a success rate of 0.3.
+# moves the frontier at a success rate of 0.3, and ``paced-motion`` measures its moves along the demo's
+# motion, so that a stretch where the person holds still costs none.
 _PACED = (("reset_pace", 0.1), ("reset_horizon", 300), ("reset_step", 160))
 _VARIANTS = (
     ("paced", _PACED),
     ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
     ("paced-loose", (*_PACED, ("reset_threshold", 0.3))),
+    ("paced-motion", (*_PACED, ("reset_by_motion", 1))),
 )
 
 

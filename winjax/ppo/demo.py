@@ -46,6 +46,10 @@ class DemoSet:
             each demo, in the form the env's ``start_from(start, key)`` takes (for the window env a
             `winjax.env.core.StartState`); needed by the ``reset`` strategy.
         start_mask: optional bool[D, S]: valid starts (a prefix per demo).
+        start_progress: optional f32[D, S]: how far along its motion each start is, in demo steps
+            (0 at the first start, the last start's index at the last; padding repeats the last): the
+            arm's and the window's path so far, scaled to the demo's length, so that a stretch where
+            nothing moves adds nothing. ``reset_by_motion`` moves the curriculum's frontier on it.
     """
 
     obs: jax.Array
@@ -57,6 +61,7 @@ class DemoSet:
     mask: jax.Array
     starts: Any = None
     start_mask: jax.Array | None = None
+    start_progress: jax.Array | None = None
 
     @property
     def num_demos(self) -> int:

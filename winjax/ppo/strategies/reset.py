@@ -59,6 +59,12 @@ class ResetHParams:
         "``reset``: a demo-started episode is truncated after this many steps more than ``reset_pace`` "
         "times the steps the demo took from its start state (0: the env's own ``max_steps``).",
     )
+    by_motion: jax.Array = hparam(
+        0,
+        Rule(integer=True, low=0, high=1, note="1: by motion, 0: by steps"),
+        "``reset``: 1 measures the frontier's ``reset_step`` moves along the demo's motion "
+        "(``DemoSet.start_progress``: a stretch where the person holds still costs no move), 0 in demo steps.",
+    )
     pace: jax.Array = hparam(
         1.0,
         Rule(low=0.0, high=1.0),
@@ -142,9 +148,17 @@ def last_start(demos: DemoSet, hp: HParams) -> jax.Array:
 
 
 def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array:
-    """i32[]: the start state of demo ``hp.demo.index`` that ``back`` steps back from its end is."""
+    """i32[]: the start state of demo ``hp.demo.index`` that ``back`` steps back from its end is: in
+    demo steps, or with ``reset_by_motion`` (and ``DemoSet.start_progress``) the first start whose
+    progress is at least the last start's less ``back``."""
     last = last_start(demos, hp)
-    return jnp.clip(last - back, 0, last)
+    by_steps = jnp.clip(last - back, 0, last)
+    if demos.start_progress is None:
+        return by_steps
+    progress = demos.start_progress[hp.demo.index]
+    target = progress[last] - back.astype(progress.dtype)
+    by_motion = jnp.clip(jnp.searchsorted(progress, target, side="left").astype(last.dtype), 0, last)
+    return jnp.where(hp.reset.by_motion > 0, by_motion, by_steps)
 
 
 def demo_start_indices(
@@ -282,6 +296,7 @@ class Reset(Strategy):
         "reset/ended": np.int32(0),
         "reset/successes": np.int32(0),
         "reset/frontier": np.int32(0),
+        "reset/frontier_start": np.int32(0),
         "reset/frontier_rate": np.float32(0.0),
         "reset/forward": np.int32(-1),
         "reset/probability": np.float32(0.0),
@@ -330,6 +345,7 @@ class Reset(Strategy):
             "reset/ended": stats.ended,
             "reset/successes": stats.successes,
             "reset/frontier": state.back,
+            "reset/frontier_start": reset_start_index(ppo.demos, hp, state.back),
             "reset/frontier_rate": state.frontier_rate,
             "reset/forward": state.forward,
         }
