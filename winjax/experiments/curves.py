@@ -127,9 +127,9 @@ def curriculum(w: dict) -> dict:
         d |= {"forward_share": [], "probability": [], "demo_steps": span}
         for u in sorted(by_update):
             rs = by_update[u]
-            if span and all(r.get("reset_frontier_start") is not None for r in rs):
-                # The frontier's demo step: ``reset_back`` counts motion, not steps, with reset_by_motion.
-                back = np.asarray([span - r["reset_frontier_start"] for r in rs], float)
+            if all(r.get("reset_frontier_steps") is not None for r in rs):
+                # In demo steps: ``reset_back`` counts motion, not steps, with reset_by_motion.
+                back = np.asarray([r["reset_frontier_steps"] for r in rs], float)
             else:
                 back = np.asarray([r.get("reset_back") or 0 for r in rs], float)
             frac = np.minimum(back / span, 1.0) if span else back

@@ -296,7 +296,7 @@ class Reset(Strategy):
         "reset/ended": np.int32(0),
         "reset/successes": np.int32(0),
         "reset/frontier": np.int32(0),
-        "reset/frontier_start": np.int32(0),
+        "reset/frontier_steps": np.int32(0),
         "reset/frontier_rate": np.float32(0.0),
         "reset/forward": np.int32(-1),
         "reset/probability": np.float32(0.0),
@@ -345,7 +345,8 @@ class Reset(Strategy):
             "reset/ended": stats.ended,
             "reset/successes": stats.successes,
             "reset/frontier": state.back,
-            "reset/frontier_start": reset_start_index(ppo.demos, hp, state.back),
+            # Demo steps back from the last start, whether ``back`` counts steps or motion.
+            "reset/frontier_steps": last_start(ppo.demos, hp) - reset_start_index(ppo.demos, hp, state.back),
             "reset/frontier_rate": state.frontier_rate,
             "reset/forward": state.forward,
         }
