@@ -136,3 +136,46 @@ def test_zero_size_leaves_round_trip_through_a_store(tmp_path):
         ValueError, match=r"has 2 arrays where this run's state has 3 \(missing \[\"\['empty'\]\"\]"
     ):
         ckpt._unflat(jax.eval_shape(lambda: dict(tree, empty=jnp.zeros((1, 4)))), flat)
+
+
+def test_a_checkpoint_from_before_strategy_state_still_resumes(tmp_path):
+    # Earlier versions kept the reset curriculum's state under rest["demo_reset"], and their records
+    # lack the hyperparameters and metrics added since.
+    from winjax.ppo import records
+    from winjax.ppo.strategies.reset import ResetState
+
+    r = runs.straight()
+    reset = jax.vmap(lambda b: ResetState.zeros(runs.CONFIG.num_envs).replace(back=b))(jnp.array([3, 40]))
+    carry = r.carry.replace(strategy_state={"reset": reset})
+    directory = str(tmp_path / ckpt.CHECKPOINT_SUBDIR)
+    with ckpt.CheckpointStore(os.path.join(r.out_dir, ckpt.CHECKPOINT_SUBDIR), read_only=True) as new:
+        meta = new.restore_meta()
+    meta["hparams"] = {k: v for k, v in meta["hparams"].items() if k not in ("reset_pace", "reset_by_motion")}
+    rest = {"env_state": carry.env_state, "tracker": carry.tracker, "key": carry.key, "eval": r.eval_keys}
+    learner, rest = ckpt._flat(carry.learner), ckpt._flat(dict(rest, demo_reset=reset))
+    with ckpt.CheckpointStore(directory) as store:
+        store._manager.save(
+            12,
+            args=ckpt.ocp.args.Composite(
+                learner=ckpt.ocp.args.StandardSave(learner),
+                rest=ckpt.ocp.args.StandardSave(rest),
+                meta=ckpt.ocp.args.JsonSave(dict(meta, leaves={"learner": len(learner), "rest": len(rest)})),
+            ),
+            force=True,
+        )
+    with ckpt.CheckpointStore(directory, read_only=True) as store:
+        assert store.restore_meta()["hparams"]["reset_pace"] == [1.0, 1.0]  # the default: the old rule
+        got = store.restore(jax.eval_shape(lambda: carry), jax.eval_shape(lambda: r.eval_keys))
+    for a, b in zip(
+        jax.tree.leaves(got.carry.strategy_state), jax.tree.leaves(carry.strategy_state), strict=True
+    ):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(got.carry.strategy_state["reset"].back, [3, 40])
+
+    # The run files take a metric added since as a new column, empty in the earlier rows.
+    files = records.RunFiles(
+        str(tmp_path / "files"), {"updates": [{"update": 0, "a": 1}], "evals": []}, False
+    )
+    files.updates([{"update": 1, "a": 2, "b": 3}])
+    with open(tmp_path / "files" / records.UPDATES_CSV) as f:
+        assert f.read().splitlines() == ["update,a,b", "0,1,", "1,2,3"]

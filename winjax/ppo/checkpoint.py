@@ -26,6 +26,7 @@ latest readable one (and the leftover temporary directory is ignored and cleaned
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import typing
@@ -48,6 +49,8 @@ FORMAT_VERSION = 2
 READABLE_FORMATS = (1, 2)
 CHECKPOINT_SUBDIR = "checkpoints"
 _ITEMS = ("learner", "rest", "meta")
+# (tree path now, tree path in checkpoints written before it moved)
+_MOVED = (("['strategy_state']['reset']", "['demo_reset']"),)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -126,6 +129,10 @@ def env_from_json(d: dict):
         )
     spec = registry.ENVS[d["name"]]
     return spec.make(config_from_json(spec.config_type, d["config"]))
+
+
+def _json(d: dict) -> dict:
+    return json.loads(json.dumps(d))
 
 
 def _upgrade_env_record(d: dict) -> dict:
@@ -258,6 +265,12 @@ class CheckpointStore:
             )
         if isinstance(meta.get("env"), dict):
             meta["env"] = _upgrade_env_record(meta["env"])
+        # Fields added since the checkpoint was written take their defaults, which compute what the
+        # saved run did, so the record compares equal to a resumed run's.
+        if isinstance(meta.get("ppo"), dict):
+            meta["ppo"] = _json(ppo_config_to_json(ppo_config_from_json(meta["ppo"])))
+        if isinstance(meta.get("hparams"), dict):
+            meta["hparams"] = _json(hparams_to_json(hparams_from_json(meta["hparams"])))
         return meta
 
     def restore(
@@ -323,8 +336,30 @@ class CheckpointStore:
                     f"{self.directory} step {step}: item {name!r} has {counts.get(name)} arrays, this "
                     f"run's state has {len(target)}: the checkpoint was written by a different env or config"
                 )
-        args = {name: ocp.args.StandardRestore(target) for name, target in targets.items()}
-        return self._manager.restore(step, args=ocp.args.Composite(**args)), meta
+        renamed = {name: self._renamed_leaves(step, name, target) for name, target in targets.items()}
+        args = {
+            name: ocp.args.StandardRestore({renamed[name].get(k, k): v for k, v in target.items()})
+            for name, target in targets.items()
+        }
+        got = self._manager.restore(step, args=ocp.args.Composite(**args))
+        items = {}
+        for name in targets:
+            back = {old: new for new, old in renamed[name].items()}
+            items[name] = {back.get(k, k): v for k, v in got[name].items()}
+        return ocp.args.Composite(**items), meta
+
+    def _renamed_leaves(self, step: int, item: str, target: dict) -> dict[str, str]:
+        """``{name in this version: name in the checkpoint}`` for leaves whose path has changed since
+        the checkpoint was written (the reset curriculum's state moved from ``demo_reset`` to
+        ``strategy_state['reset']``)."""
+        moves = {
+            name: name.replace(new, old, 1) for name in target for new, old in _MOVED if name.startswith(new)
+        }
+        if not moves:
+            return {}
+        path = os.path.join(self.directory, str(step), item)
+        stored = set(ocp.StandardCheckpointer().metadata(path).item_metadata.keys())
+        return {name: old for name, old in moves.items() if name not in stored and old in stored}
 
     def _step(self, step: int | None) -> int:
         step = self.latest_step() if step is None else step

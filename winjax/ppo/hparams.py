@@ -121,10 +121,11 @@ class HParams:
             raise AttributeError(name)
         if name in groups:
             return groups[name]
-        where = _schema().group_of.get(name)
+        schema = _schema()
+        where = schema.group_of.get(name)
         if where is not None:
             return getattr(getattr(self, where[0]), where[1])
-        if name in _schema().groups:
+        if name in schema.groups:
             raise AttributeError(
                 f"HParams has no group {name!r}: it was built before strategy {name!r} was registered"
             )

@@ -98,23 +98,33 @@ class RunFiles:
 
     def _rewrite(self, name: str, rows: Sequence[dict]) -> None:
         path = os.path.join(self.out_dir, name)
-        with open(path, "w", newline="") as f:
-            if rows:
-                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(rows)
-                self._columns[name] = list(rows[0])
+        if not rows:
+            open(path, "w").close()
+            return
+        self._columns[name] = list(dict.fromkeys(k for row in rows for k in row))
+        self._write(path, "w", name, rows)
 
     def append(self, name: str, rows: Sequence[dict]) -> None:
         if not rows:
             return
         path = os.path.join(self.out_dir, name)
-        new = name not in self._columns
-        if new:
+        columns = self._columns.get(name)
+        if columns is not None and not set(rows[0]) <= set(columns):
+            # A run resumed from an older version's checkpoint: a metric added since gets a column,
+            # empty in the rows before it.
+            with open(path, newline="") as f:
+                earlier = list(csv.DictReader(f))
+            self._columns[name] = columns + [k for k in rows[0] if k not in columns]
+            self._write(path, "w", name, earlier + list(rows))
+            return
+        if columns is None:
             self._columns[name] = list(rows[0])
-        with open(path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self._columns[name])
-            if new:
+        self._write(path, "a", name, rows, header=columns is None)
+
+    def _write(self, path: str, mode: str, name: str, rows: Sequence[dict], header: bool = True) -> None:
+        with open(path, mode, newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self._columns[name], restval="")
+            if header:
                 writer.writeheader()
             writer.writerows(rows)
 

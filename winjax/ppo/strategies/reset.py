@@ -339,14 +339,15 @@ class Reset(Strategy):
     def finish(self, ppo, state, restart_carry, hp, update_idx):
         from_demo, stats, _ = restart_carry
         active = update_idx < hp.demo.updates
-        state = advance_curriculum(state, stats, hp, active, from_demo, last_start(ppo.demos, hp))
+        last = last_start(ppo.demos, hp)
+        state = advance_curriculum(state, stats, hp, active, from_demo, last)
         return state, {
             "reset/starts": stats.starts,
             "reset/ended": stats.ended,
             "reset/successes": stats.successes,
             "reset/frontier": state.back,
             # Demo steps back from the last start, whether ``back`` counts steps or motion.
-            "reset/frontier_steps": last_start(ppo.demos, hp) - reset_start_index(ppo.demos, hp, state.back),
+            "reset/frontier_steps": last - reset_start_index(ppo.demos, hp, state.back),
             "reset/frontier_rate": state.frontier_rate,
             "reset/forward": state.forward,
         }
