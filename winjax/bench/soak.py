@@ -8,7 +8,7 @@ its eval, and then neither compiles again nor grows. The result says how many co
 the first chunk and how much memory grew from update ``--from-update`` to the end.
 
     python -m winjax.bench.soak --num-envs 64 --updates 2000            # the 2-core CPU figure
-    python -m winjax.bench.soak --preset gpu --num-envs 65536 --updates 1000
+    python -m winjax.bench.soak --preset gpu --num-envs 65536 --updates 1000 --unroll-length 8
 """
 
 from __future__ import annotations
@@ -86,13 +86,22 @@ def growth(samples: list[dict], key: str, from_update: int) -> dict | None:
     }
 
 
-def soak(preset: str, num_envs: int, updates: int, eval_every: int, from_update: int) -> dict:
+def soak(
+    preset: str,
+    num_envs: int,
+    updates: int,
+    eval_every: int,
+    from_update: int,
+    unroll_length: int | None = None,
+) -> dict:
     from winjax.env import make_env
     from winjax.ppo.driver import train
     from winjax.ppo.presets import preset as training_preset
 
     p = training_preset(preset).m1()
-    ppo = dataclasses.replace(p.ppo, num_envs=num_envs, num_updates=updates)
+    ppo = dataclasses.replace(
+        p.ppo, num_envs=num_envs, num_updates=updates, unroll_length=unroll_length or p.ppo.unroll_length
+    )
     run = dataclasses.replace(
         p.run, eval_every=eval_every, success_threshold=None, budget_minutes=None, budget_updates=updates
     )
@@ -146,13 +155,21 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="quick", help="training preset (winjax.ppo.presets)")
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--updates", type=int, default=2000)
+    p.add_argument(
+        "--unroll-length",
+        type=int,
+        default=None,
+        help="env steps per env and update (default: the preset's); fewer make a long soak shorter",
+    )
     p.add_argument("--eval-every", type=int, default=50, help="updates per chunk (one sample each)")
     p.add_argument("--from-update", type=int, default=100, help="growth is measured from here")
     p.add_argument("--out", default=provenance.default_out("soak.json"))
     args = p.parse_args(argv)
     for name in ("num_envs", "updates", "eval_every"):
         check(f"--{name.replace('_', '-')}", getattr(args, name), COUNT)
-    r = soak(args.preset, args.num_envs, args.updates, args.eval_every, args.from_update)
+    if args.unroll_length is not None:
+        check("--unroll-length", args.unroll_length, COUNT)
+    r = soak(args.preset, args.num_envs, args.updates, args.eval_every, args.from_update, args.unroll_length)
     provenance.write_result(args.out, r)
     print(report(r))
     print(f"wrote {args.out}")
