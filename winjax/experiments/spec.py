@@ -357,13 +357,16 @@ _CURRICULUM = dict(
 # both stalled where the demo holds the window about 20 cm from its opening for thousands of steps:
 # ``paced-dapg`` keeps DAPG's demo term at its first weight throughout the curriculum, ``paced-loose``
 # moves the frontier at a success rate of 0.3, and ``paced-motion`` measures its moves along the demo's
-# motion, so that a stretch where the person holds still costs none.
+# motion, so that a stretch where the person holds still costs none. ``paced-all`` starts every episode
+# of the reverse phase at the frontier: at 0.9, the task's own 3000-step episodes hold about 40 % of the
+# envs at any time.
 _PACED = (("reset_pace", 0.1), ("reset_horizon", 300), ("reset_step", 160))
 _VARIANTS = (
     ("paced", _PACED),
     ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
     ("paced-loose", (*_PACED, ("reset_threshold", 0.3))),
     ("paced-motion", (*_PACED, ("reset_by_motion", 1))),
+    ("paced-all", (*_PACED, ("reset_fraction", 1.0))),
 )
 
 
