@@ -367,6 +367,7 @@ _VARIANTS = (
     ("paced-loose", (*_PACED, ("reset_threshold", 0.3))),
     ("paced-motion", (*_PACED, ("reset_by_motion", 1))),
     ("paced-all", (*_PACED, ("reset_fraction", 1.0))),
+    ("paced-all-motion", (*_PACED, ("reset_fraction", 1.0), ("reset_by_motion", 1))),
 )
 
 
