@@ -97,8 +97,11 @@ def replay(env, demos: Demos, episodes=None) -> list[Replay]:
     actions = np.zeros((t_max, len(eps), 7), np.float32)
     for i, ep in enumerate(eps):
         actions[: len(ep["actions"]), i] = ep["actions"]
-    state = jax.tree.map(lambda *xs: jnp.stack(xs), *[initial_state(env, ep) for ep in eps])
-    out = jax.device_get(_scan(env)(state, jnp.asarray(actions)))
+    # C MuJoCo steps on the host: its callbacks read their buffers there, also where a GPU is the default.
+    on_host = getattr(getattr(env, "config", None), "backend", None) == "c"
+    with jax.default_device(jax.devices("cpu")[0] if on_host else None):
+        state = jax.tree.map(lambda *xs: jnp.stack(xs), *[initial_state(env, ep) for ep in eps])
+        out = jax.device_get(_scan(env)(state, jnp.asarray(actions)))
     results = []
     for i, ep in enumerate(eps):
         n = len(ep["actions"])

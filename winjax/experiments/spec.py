@@ -368,6 +368,8 @@ _VARIANTS = (
     ("paced-motion", (*_PACED, ("reset_by_motion", 1))),
     ("paced-all", (*_PACED, ("reset_fraction", 1.0))),
     ("paced-all-motion", (*_PACED, ("reset_fraction", 1.0), ("reset_by_motion", 1))),
+    ("paced-all-slow", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4))),
+    ("paced-all-ent", (*_PACED, ("reset_fraction", 1.0), ("ent_coef", 0.005))),
 )
 
 
