@@ -96,3 +96,24 @@ def test_mean_band_brackets_the_mean():
     np.testing.assert_allclose(mean, curves.mean(0))
     assert np.all(lo <= mean + 1e-12) and np.all(mean <= hi + 1e-12)
     assert lo[0] == hi[0] == 0.25
+
+
+def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
+    from winjax.experiments import curves
+    from winjax.experiments.spec import Setting
+
+    setting = Setting(demo=0, n=10, strategy="reset")
+    row = dict(update=0, reset_frontier_steps=30, reset_frontier_rate=0.5, reset_probability=0.9)
+    rows = [
+        dict(row, seed=0, reset_forward=0, policy_std=0.2, approx_kl=0.01),
+        dict(row, seed=1, reset_forward=-1, policy_std=0.4, approx_kl=0.03),
+    ]
+    w = {
+        "settings": [setting],
+        "agents": [(setting, 0), (setting, 1)],
+        "groups": [{"agents": [0, 1], "update_rows": rows}],
+        "demo_starts": np.array([61]),
+    }
+    d = curves.curriculum(w)[setting.name]
+    assert d["forward_share"] == [0.5] and d["frontier_q50"] == [0.5] and d["demo_steps"] == 60
+    np.testing.assert_allclose([d["policy_std"][0], d["approx_kl"][0]], [0.3, 0.02])

@@ -110,7 +110,8 @@ def demo_diagnostics(w: dict) -> dict:
 def curriculum(w: dict) -> dict:
     """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
     of the demo walked back (median and quartiles), success from the frontier, the share of the
-    seeds in the forward phase, and p_k. Empty without the strategy."""
+    seeds in the forward phase, p_k, and the policy's standard deviation and approximate KL (medians).
+    Empty without the strategy."""
     lengths = w.get("demo_starts")
     rows: dict[str, dict[int, list[dict]]] = {}
     for g in w["groups"]:
@@ -123,7 +124,11 @@ def curriculum(w: dict) -> dict:
     for name, by_update in rows.items():
         demo = next(s.demo for s in w["settings"] if s.name == name)
         span = max(int(lengths[demo]) - 1, 1) if lengths is not None else None
-        d = {k: [] for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")}
+        d = {
+            k: []
+            for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")
+            + ("policy_std", "approx_kl")
+        }
         d |= {"forward_share": [], "probability": [], "demo_steps": span}
         for u in sorted(by_update):
             rs = by_update[u]
@@ -139,7 +144,14 @@ def curriculum(w: dict) -> dict:
             d["frontier_q50"].append(float(q[1]))
             d["frontier_q75"].append(float(q[2]))
             d["frontier_rate"].append(float(np.mean([r.get("reset_frontier_rate") or 0.0 for r in rs])))
-            d["forward_share"].append(float(np.mean([(r.get("reset_forward") or -1) >= 0 for r in rs])))
+            forward = [r.get("reset_forward") for r in rs]
+            # 0 is the forward phase's first update, not a missing value.
+            d["forward_share"].append(float(np.mean([f is not None and f >= 0 for f in forward])))
             d["probability"].append(float(np.mean([r.get("reset_probability") or 0.0 for r in rs])))
+            # The learner's state beside the frontier's (median over seeds): a stall with a shrinking
+            # policy and a growing KL is the learner's, not the curriculum's.
+            for k in ("policy_std", "approx_kl"):
+                vals = [r[k] for r in rs if r.get(k) is not None]
+                d[k].append(float(np.median(vals)) if vals else None)
         out[name] = d
     return out
