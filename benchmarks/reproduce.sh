@@ -18,6 +18,7 @@ cpu() {
   winjax bench convergence --preset paper-task-curriculum-cpu --strategies recompute+dapg+reset@paced,recompute+dapg+reset@paced-dapg,recompute+dapg+reset@paced-loose --out runs/curriculum_variants_cpu --no-progress
   winjax bench convergence --preset paper-task-curriculum-cpu --strategies recompute+dapg+reset@paced,recompute+dapg+reset@paced-motion --out runs/curriculum_motion_cpu --no-progress
   winjax bench convergence --preset paper-task-curriculum-cpu --strategies recompute+dapg+reset@paced,recompute+dapg+reset@paced-all --seeds 4 --max-agents 12 --out runs/curriculum_all4_cpu --no-progress
+  winjax bench convergence --preset paper-task-curriculum-cpu --strategies recompute+dapg+reset@paced-all,recompute+dapg+reset@paced-all-slow --seeds 4 --max-agents 12 --out runs/curriculum_slow_cpu --no-progress
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
   python -m winjax.bench.recorder_latency --seconds 30 --out runs/recorder_latency_cpu_1.json
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
