@@ -79,6 +79,16 @@ def test_ctrl_c_at_each_point_stops_cleanly_and_the_resume_is_exact(at, updates,
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.fixture(autouse=True)
+def _sigint_reaches_the_commands():
+    # A process started in the background by a shell without job control has SIGINT ignored, and its
+    # children inherit that. A handler of its own is reset to the default in a child, so the commands
+    # below take Ctrl-C as a terminal's foreground process does, whatever started the tests.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def _winjax_train(out, *extra, sigint_at=None, **kw):
     env = dict(os.environ, PYTHONPATH=ROOT)
     env.pop(interrupts.SIGINT_AT_ENV, None)
