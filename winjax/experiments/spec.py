@@ -378,10 +378,12 @@ def _paper_task_strategies() -> ConvergencePreset:
         "paper-task-strategies",
         "the paper's task: M1, the paper's strategy (N = 20) and the adaptive reverse-then-forward "
         "curriculum from demo states with the demo rows in every batch (recompute+dapg+reset, N = 500), "
-        "as it is and paced to the task's time, 10 seeds x ten demonstrations, in one program",
+        "as it is and paced to the task's time with every reverse-phase episode at the frontier and the "
+        "slower policy step, 10 seeds x ten demonstrations, in one program",
         # Without demo rows in the batch the frontier stalled 5 % back from installation on a CPU
         # run of demo 0 (success from it about 0.2 for 200 updates); with them it walked back 44 %.
-        strategies=("paper", "recompute+dapg+reset", "recompute+dapg+reset@paced"),
+        # ``@paced-all-slow`` walked it back 81-94 % of every demonstration in 280 updates on an H200.
+        strategies=("paper", "recompute+dapg+reset", "recompute+dapg+reset@paced-all-slow"),
         strategy_n=(("recompute+dapg+reset", 500),),
         hp=_CURRICULUM,
         variants=_VARIANTS,
