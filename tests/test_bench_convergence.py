@@ -232,6 +232,27 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
         assert capsys.readouterr().err.strip() == f"winjax: error: {message}"
 
 
+def test_cli_set_changes_the_presets_env_learner_and_hparams(capsys):
+    from winjax.cli import build_parser, main
+
+    args = build_parser().parse_args(
+        ["bench", "convergence", "--preset", "paper-task-fidelity", "--backend", "c"]
+        + ["--set", "env.action_scale=4", "--set", "hp.policy_lr=1e-3", "--set", "ppo.target_kl=0.02"]
+    )
+    p = cli.resolve(args)
+    base = experiments.preset("paper-task-fidelity")
+    assert p.env.action_scale == 4.0 and p.env.backend == "c" and p.env.max_steps == base.env.max_steps
+    assert float(p.hp.policy_lr) == pytest.approx(1e-3) and float(p.hp.gamma) == float(base.hp.gamma)
+    assert p.ppo.target_kl == 0.02 and p.ppo.num_envs == base.ppo.num_envs
+    for bad, message in (
+        (["--set", "env.action_scale=-1"], "EnvConfig.action_scale must be a finite number > 0, got -1.0"),
+        (["--set", "env.nope=1"], "unknown setting env.nope"),
+        (["--set", "run.eval_every=3"], "--set run.eval_every=3: a benchmark's run settings are its"),
+    ):
+        assert main(["bench", "convergence", "--preset", "paper-task-fidelity", *bad]) == 2
+        assert capsys.readouterr().err.strip().startswith(f"winjax: error: {message}")
+
+
 def test_solo_only_writes_the_single_agent_timing_with_provenance(tmp_path, monkeypatch):
     timing = {"setting": "M1", "compile_s": 1.0, "warp_build_s": 0.0, "env_steps_per_s": 5.0}
     timing["time_to_success"] = {"reached": False}

@@ -88,6 +88,15 @@ def add_parser(sub) -> None:
         help="with --solo-only: brax's PPO next, on the lone agent's learner and env, compared with it "
         "(convergence_<preset>_solo_brax.json)",
     )
+    c.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="change one setting of the preset's env, learner or hyperparameters, e.g. "
+        "env.action_scale=4 or hp.policy_lr=3e-4 (repeatable; checked as `winjax train --set` checks it)",
+    )
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.add_argument(
         "--merge",
@@ -140,6 +149,18 @@ def _n_values(text: str, p) -> tuple[int, ...]:
     return _distinct_ints("n-values", text, p, lambda n: n >= 1, what, "values", bool(p.demos))
 
 
+def _overridden(p, overrides) -> dict:
+    """The preset's env, ppo and hp with ``--set`` overrides applied (`winjax.ppo.presets.apply_overrides`)."""
+    from winjax.ppo import presets as training
+
+    for item in overrides:
+        if item.split(".", 1)[0].strip() == "run":
+            raise ValueError(f"--set {item}: a benchmark's run settings are its criteria and budget flags")
+    base = training.Preset(p.name, p.description, p.env, p.ppo, p.hp, training.RunConfig())
+    done = training.apply_overrides(base, overrides)
+    return {"env": done.env, "ppo": done.ppo, "hp": done.hp}
+
+
 def resolve(args):
     """The preset with the command line's changes (each checked, naming the flag)."""
     p = preset(args.preset)
@@ -178,6 +199,8 @@ def resolve(args):
         for name in names:  # raises naming the unknown or clashing part
             check_strategies(dataclasses.replace(p.ppo, demo_strategy=p.composition(name)).demo_strategies)
         changes["strategies"] = names
+    if args.overrides:
+        changes.update(_overridden(dataclasses.replace(p, **changes), args.overrides))
     if args.with_brax and not args.solo_only:
         raise ValueError("--with-brax goes with --solo-only (the full run has brax unless --no-peers)")
     if args.no_solo:

@@ -41,6 +41,8 @@ def plot_curves(results: dict, path: str) -> str:
         d, n, st = _parse(s)
         by_n.setdefault((st, n), []).append(s)
     colors = matplotlib.colormaps["viridis"](np.linspace(0.15, 0.85, max(len(by_n), 1)))
+    ppo = results.get("config", {}).get("ppo", {})
+    per_update = ppo.get("num_envs", 0) * ppo.get("unroll_length", 0)
     for ax, key, label in (
         (axes[0], "success_rate", "success rate"),
         (axes[1], "task_return", "task return"),
@@ -56,9 +58,15 @@ def plot_curves(results: dict, path: str) -> str:
             st, nn = n
             ax.plot(x, arr("mean"), color=color, lw=1.5, label=f"M2 {st} N={nn} ({len(names)} demos)")
             ax.fill_between(x, arr("low"), arr("high"), color=color, alpha=0.12)
+        for row in results.get("criteria", {}).get("thresholds", []):
+            if row["metric"] == key:  # the criteria's thresholds, as the paper's Figure 4 draws 0 and 2.97
+                ax.axhline(row["threshold"], color="grey", ls=":", lw=1)
         ax.set_xlabel("env steps per agent")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        if per_update:  # updates on top: at the paper's batch shape these are its epochs
+            top = ax.secondary_xaxis("top", functions=(lambda v: v / per_update, lambda u: u * per_update))
+            top.set_xlabel(f"updates ({per_update:,} env steps each)", fontsize=8)
     axes[0].set_ylim(-0.02, 1.02)
     axes[0].legend(fontsize=8, loc="upper left")
     fig.suptitle(
