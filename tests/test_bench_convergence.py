@@ -244,6 +244,10 @@ def test_cli_set_changes_the_presets_env_learner_and_hparams(capsys):
     assert p.env.action_scale == 4.0 and p.env.backend == "c" and p.env.max_steps == base.env.max_steps
     assert float(p.hp.policy_lr) == pytest.approx(1e-3) and float(p.hp.gamma) == float(base.hp.gamma)
     assert p.ppo.target_kl == 0.02 and p.ppo.num_envs == base.ppo.num_envs
+    alone = cli.resolve(
+        build_parser().parse_args(["bench", "convergence", "--preset", "paper-task", "--demos", "none"])
+    )
+    assert alone.demos == () and [s.name for s in alone.settings()] == ["M1"]
     for bad, message in (
         (["--set", "env.action_scale=-1"], "EnvConfig.action_scale must be a finite number > 0, got -1.0"),
         (["--set", "env.nope=1"], "unknown setting env.nope"),

@@ -59,7 +59,8 @@ def add_parser(sub) -> None:
     c.add_argument(
         "--demos",
         default=None,
-        help="comma-separated bundled demonstration indices to run, e.g. 0,3 (default: the preset's)",
+        help="comma-separated bundled demonstration indices to run, e.g. 0,3, or none for M1 alone "
+        "(default: the preset's)",
     )
     c.add_argument(
         "--n-values",
@@ -138,6 +139,9 @@ def _distinct_ints(flag: str, text: str, p, valid, what: str, noun: str, runs_de
 
 def _demo_indices(text: str, p) -> tuple[int, ...]:
     from winjax.demos.bundled import bundled_paths
+
+    if text.strip().lower() == "none":  # M1 alone, e.g. on an env the demonstrations were not recorded in
+        return ()
 
     count = len(bundled_paths(verify=False))
     what = f"a bundled demonstration index (0..{count - 1})"
