@@ -24,6 +24,7 @@ cpu() {
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 64 --steps 20 --reps 5 --out runs/env_mjx_jax_cpu.json
   python benchmarks/train_throughput.py --backend c --num-envs 16 64 --max-steps 200 --reps 4 --out runs/train_c_cpu.json
+  python benchmarks/exploration.py --episodes 256 --out runs/exploration_cpu.json
   python benchmarks/backend_agreement.py --envs 32 --noise 0.3 --horizon 600 --backends c,jax --out runs/backend_agreement_cpu.json
   # The learner under three shapings, 6 seeds each (same lane seeds)
   python benchmarks/tune_learner.py --backend c --updates 400 --seeds 6 --lr 1e-3 --rotation-shaping 0 --target-shaping 1 --out runs/tune_distance_shaped_cpu.json
