@@ -41,6 +41,31 @@ def test_all_censored_is_a_tie_not_a_win():
     assert stats.verdict(sp["ci"]) == "on par"
 
 
+def test_a_speedup_from_censored_times_says_which_bound_it_is():
+    reached = stats.Censored.of([100, 200, 300], budget=1000)
+    some = stats.Censored.of([100, None, 300], budget=1000)
+    none = stats.Censored.of([None, None], budget=1000)
+    assert stats.speedup(reached, reached)["bound"] == "estimate"
+    # A censored M1's true times are longer: the speed-up over it can only be larger.
+    assert stats.speedup(none, reached)["bound"] == "lower bound"
+    assert stats.speedup(some, reached)["bound"] == "lower bound"
+    assert stats.speedup(reached, some)["bound"] == "upper bound"
+    assert stats.speedup(some, some)["bound"] == "no bound"
+    assert stats.speedup(none, none)["bound"] == "none reached"
+
+
+def test_the_report_marks_lower_bounds():
+    from winjax.experiments.report import _fmt_ci, _ratio
+
+    summary = {"iqm": 4000.0, "iqm_ci": (4000.0, 4000.0), "censored": 2}
+    assert _fmt_ci(summary, "iqm") == ">=4,000 [4,000, 4,000]"
+    assert _fmt_ci(dict(summary, censored=0), "iqm") == "4,000 [4,000, 4,000]"
+    sp = stats.speedup(
+        stats.Censored.of([None] * 3, budget=900), stats.Censored.of([90, 100, 110], budget=900)
+    )
+    assert _ratio(sp, 8).strip().startswith(">=9.00")
+
+
 def test_clear_win_is_faster_with_an_interval_above_one():
     rng = np.random.default_rng(0)
     base = stats.Censored.of(list(rng.uniform(900, 1100, 12)), budget=2000)

@@ -21,20 +21,35 @@ def _f2(v) -> str:
 
 
 def _fmt_ci(x: dict, key: str) -> str:
-    """``value [low, high]``; one run has no interval."""
+    """``value [low, high]``, marked ``>=`` where censored runs make it a lower bound; one run has no
+    interval."""
     lo, hi = x[key + "_ci"]
-    return f"{_num(x[key], ',.0f')} [{_num(lo, ',.0f')}, {_num(hi, ',.0f')}]"
+    at_least = ">=" if x.get("censored") else ""
+    return f"{at_least}{_num(x[key], ',.0f')} [{_num(lo, ',.0f')}, {_num(hi, ',.0f')}]"
+
+
+# How a speed-up from censored times reads (`winjax.experiments.stats.bound`).
+_BOUND_MARK = {"lower bound": ">=", "upper bound": "<="}
 
 
 def _ratio(sp: dict, width: int) -> str:
-    return f"{_f2(sp['ratio']):>{width}} [{_f2(sp['ci'][0])}, {_f2(sp['ci'][1])}]"
+    mark = _BOUND_MARK.get(sp.get("bound"), "")
+    return f"{mark + _f2(sp['ratio']):>{width}} [{_f2(sp['ci'][0])}, {_f2(sp['ci'][1])}]"
+
+
+def _bound_note(sp: dict) -> str:
+    b = sp.get("bound")
+    return "" if b in (None, "estimate") else f" ({b})"
 
 
 def report(p: ConvergencePreset, results: dict) -> str:
     lines = [f"# convergence {p.name} on {results['device']} ({results['date']})"]
     a = results["analysis"]
     for crit, per in a["settings"].items():
-        lines.append(f"\n## time to threshold '{crit}' in {a['unit']} (IQM / median with 95% CI; censored)")
+        lines.append(
+            f"\n## time to threshold '{crit}' in {a['unit']} (IQM / median with 95% CI; a run that never "
+            "reached it counts at its budget, and >= marks a lower bound)"
+        )
         col = max([26, *map(len, per)])
         lines.append(
             f"{'setting':<{col}} {'reached':>8} {'IQM':>30} {'median':>30} {'speed-up':>22} {'P(impr.)':>9}"
@@ -43,7 +58,8 @@ def report(p: ConvergencePreset, results: dict) -> str:
             s = e["summary"]
             row = f"{setting:<{col}} {s['reached']:>3}/{s['n']:<4} {_fmt_ci(s, 'iqm'):>30} {_fmt_ci(s, 'median'):>30}"
             if "speedup_iqm" in e:
-                row += f" {_ratio(e['speedup_iqm'], 6)} {_f2(e['p_improvement']['p']):>8}  {e['verdict']}"
+                sp = e["speedup_iqm"]
+                row += f" {_ratio(sp, 6)} {_f2(e['p_improvement']['p']):>8}  {e['verdict']}{_bound_note(sp)}"
             lines.append(row)
         if a["verdicts"].get(crit):
             lines.append(f"verdicts over seeds: {a['verdicts'][crit]}")
@@ -52,9 +68,9 @@ def report(p: ConvergencePreset, results: dict) -> str:
             lines.append("strategies (M2 runs pooled over demonstrations; speed-up = IQM ratio, 95% CI):")
             width = max([24, *map(len, strat)])
             for k, e in strat.items():
-                row = f"  {k:<{width}} vs M1 {_ratio(e['vs_M1'], 5)}"
+                row = f"  {k:<{width}} vs M1 {_ratio(e['vs_M1'], 7)}{_bound_note(e['vs_M1'])}"
                 if "vs_paper" in e:
-                    row += f"  vs paper {_ratio(e['vs_paper'], 5)}"
+                    row += f"  vs paper {_ratio(e['vs_paper'], 7)}{_bound_note(e['vs_paper'])}"
                 lines.append(row + f"  per demo vs M1 {e['counts_vs_M1']}")
         if crit in a.get("seed0", {}):
             lines.append(f"the paper's one-seed protocol (seed 0): {a['seed0'][crit]['counts']}")

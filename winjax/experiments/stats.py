@@ -123,7 +123,20 @@ def speedup(base: Censored, new: Censored, statistic: Callable = iqm, seed: int 
         "ratio": float(ratio(base.times, new.times)),
         "ci": _interval((base.times, new.times), ratio, seed),
         "statistic": statistic.__name__,
+        "bound": bound(base, new),
     }
+
+
+def bound(base: Censored, new: Censored) -> str:
+    """What a speed-up ``base / new`` computed from censored times is: ``estimate`` (no run censored),
+    ``lower bound`` (only ``base`` has censored runs), ``upper bound`` (only ``new`` has), ``no bound``
+    (both have), or ``none reached`` (every run of both censored: a tie within the budget)."""
+    if base.reached == 0 and new.reached == 0:
+        return "none reached"
+    b, n = bool(np.any(base.censored)), bool(np.any(new.censored))
+    return {(False, False): "estimate", (True, False): "lower bound", (False, True): "upper bound"}.get(
+        (b, n), "no bound"
+    )
 
 
 def _prob_less(new: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
