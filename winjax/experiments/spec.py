@@ -370,6 +370,11 @@ _VARIANTS = (
     ("paced-all-motion", (*_PACED, ("reset_fraction", 1.0), ("reset_by_motion", 1))),
     ("paced-all-slow", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4))),
     ("paced-all-ent", (*_PACED, ("reset_fraction", 1.0), ("ent_coef", 0.005))),
+    # The slow step where the frontier stalled before the pickup (86 % back on a CPU run of 500
+    # updates, success from it falling from 0.4 to 0.1): an entropy bonus against the shrinking policy,
+    # or starts spread over the whole demo behind the frontier against forgetting what comes after it.
+    ("paced-all-slow-ent", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("ent_coef", 0.005))),
+    ("paced-all-slow-wide", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("reset_window", 10000))),
 )
 
 
