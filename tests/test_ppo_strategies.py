@@ -251,6 +251,34 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     _, same = D.reset_hook(start, jnp.float32(0.0))(carry, nxt)
     for a, b in zip(_leaves(same), _leaves(nxt), strict=True):
         np.testing.assert_array_equal(a, b)
+    # Starts the frontier is not judged by still start episodes, but those episodes do not count.
+    (judged_from_demo, _, _), judged_out = D.reset_hook(
+        start, jnp.float32(1.0), jnp.array([True, True, False])
+    )(carry, nxt)
+    np.testing.assert_array_equal(judged_out.obs[:, 0], [7.0, 1.0, 7.0])
+    np.testing.assert_array_equal(judged_from_demo, [True, True, False])
+
+
+def test_the_frontier_is_judged_by_the_starts_near_it():
+    from types import SimpleNamespace
+
+    demos = _three_rows().replace(start_mask=jnp.array([[True] * 10]), starts=jnp.arange(10.0)[None])
+    env = SimpleNamespace(start_from=lambda start, key: _Started(step=jnp.zeros((), jnp.int32), start=start))
+
+    def judged(**hp):
+        hp = HParams.create(reset_window=9, **hp)
+        state, mask = D.demo_starts(env, demos, hp, jnp.int32(6), jax.random.key(0), 256)
+        idx = np.asarray(state.start).astype(int)
+        return set(idx[np.asarray(mask)].tolist()), set(idx.tolist())
+
+    assert judged() == (set(range(3, 10)), set(range(3, 10)))  # frontier at 3: every start counts
+    assert judged(reset_judge_window=2) == ({3, 4, 5}, set(range(3, 10)))
+    # The state alone is what demo_start_state gives, from the same key.
+    alone = D.demo_start_state(
+        env, demos, HParams.create(reset_window=9), jnp.int32(6), jax.random.key(0), 256
+    )
+    both, _ = D.demo_starts(env, demos, HParams.create(reset_window=9), jnp.int32(6), jax.random.key(0), 256)
+    np.testing.assert_array_equal(alone.start, both.start)
 
 
 # --- composition -----------------------------------------------------------------------------------

@@ -374,7 +374,17 @@ _VARIANTS = (
     # updates, success from it falling from 0.4 to 0.1): an entropy bonus against the shrinking policy,
     # or starts spread over the whole demo behind the frontier against forgetting what comes after it.
     ("paced-all-slow-ent", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("ent_coef", 0.005))),
-    ("paced-all-slow-wide", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("reset_window", 10000))),
+    # Judged, as the others are, by the starts within 320 demo steps of the frontier.
+    (
+        "paced-all-slow-wide",
+        (
+            *_PACED,
+            ("reset_fraction", 1.0),
+            ("policy_lr", 3e-4),
+            ("reset_window", 10000),
+            ("reset_judge_window", 320),
+        ),
+    ),
 )
 
 

@@ -200,7 +200,7 @@ def prepare_rows(demos: DemoSet, hp: HParams, networks: Networks) -> DemoRows:
 _MOVED = set(
     "STRATEGIES ResetState ResetStats DemoSlot check_strategies union_strategy hparams_for dapg_weight "
     "dapg_term sil_terms episode_success recompute_fields sample_slot fill_slot reset_probability "
-    "reset_hook reset_start_index demo_start_indices demo_start_state advance_curriculum last_start".split()
+    "reset_hook reset_start_index demo_start_indices demo_start_state demo_starts advance_curriculum last_start".split()
 )
 
 

@@ -48,6 +48,13 @@ class ResetHParams:
         "reset_window]`` (clipped to the demo), so a rollout's demo starts spread over the part of the "
         "demo already learned; 0: all begin at the start.",
     )
+    judge_window: jax.Array = hparam(
+        0,
+        I32_SIZE,
+        "``reset``: a demo-started episode counts towards the frontier's success rate only if it began "
+        "within this many demo steps after the frontier's state (0: every demo-started episode counts), "
+        "so that with a wide ``reset_window`` the frontier is still judged by the starts at it.",
+    )
     min_episodes: jax.Array = hparam(
         1,
         Rule(integer=True, low=1, high=I32_MAX),
@@ -180,22 +187,32 @@ def demo_start_state(
     ``reset_horizon`` steps more than ``reset_pace`` times the steps the demo took from its start
     state: an episode from near the end of a demo is short, so the envs come back to the frontier
     often even when the task's own episodes are long (the paper's 3000 steps)."""
+    return demo_starts(env, demos, hp, back, key, num_envs)[0]
+
+
+def demo_starts(
+    env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
+) -> tuple[EnvState, jax.Array]:
+    """`demo_start_state`, and bool[num_envs]: the starts the frontier is judged by, those within
+    ``reset_judge_window`` demo steps after it (all where it is 0)."""
     key_index, key_env = jax.random.split(key)
     indices = demo_start_indices(demos, hp, back, key_index, num_envs)
+    window = hp.reset.judge_window
+    judged = (window <= 0) | (indices - reset_start_index(demos, hp, back) <= window)
     starts = jax.tree.map(lambda x: x[hp.demo.index][indices], demos.starts)
     state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
     # Envs without a step limit of their own (the probes) keep their episodes as they are.
     max_steps = getattr(getattr(env, "config", None), "max_steps", None)
     if max_steps is None:
-        return state
+        return state, judged
     remaining = (last_start(demos, hp) - indices).astype(jnp.float32)
     paced = jnp.floor(hp.reset.pace * remaining).astype(jnp.int32)
     horizon = jnp.minimum(hp.reset.horizon + paced, max_steps)
     step = jnp.where(hp.reset.horizon > 0, max_steps - horizon, state.step).astype(state.step.dtype)
-    return state.replace(step=step)
+    return state.replace(step=step), judged
 
 
-def reset_hook(start: EnvState, p: jax.Array):
+def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
     """The rollout's restart hook: each auto-reset becomes ``start`` with probability ``p``.
 
     ``start`` is one state for every env, or one per env (a leading ``[B]`` axis).
@@ -239,7 +256,9 @@ def reset_hook(start: EnvState, p: jax.Array):
             ended=stats.ended + jnp.sum(ended.astype(jnp.int32)),
             successes=stats.successes + jnp.sum((ended & success).astype(jnp.int32)),
         )
-        from_demo = jnp.where(done, chosen, from_demo)
+        # Only starts the frontier is judged by count as demo-started in its success rate.
+        counted = chosen if judged is None else chosen & judged
+        from_demo = jnp.where(done, counted, from_demo)
         return (from_demo, stats, key), nxt
 
     return hook
@@ -319,19 +338,20 @@ class Reset(Strategy):
         num_envs = ppo.config.num_envs
         reset = ResetState.zeros(num_envs)
         key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
-        start = demo_start_state(ppo.env, ppo.demos, hp, reset.back, key_state, num_envs)
+        start, judged = demo_starts(ppo.env, ppo.demos, hp, reset.back, key_state, num_envs)
         p = reset_probability(hp, jnp.zeros((), jnp.int32), reset)
         everyone = env_state.replace(done=jnp.ones_like(env_state.done))
-        (from_demo, _, _), started = reset_hook(start, p)((reset.from_demo, _no_stats(), key_hook), everyone)
+        hook = reset_hook(start, p, judged)
+        (from_demo, _, _), started = hook((reset.from_demo, _no_stats(), key_hook), everyone)
         return started.replace(done=env_state.done), reset.replace(from_demo=from_demo)
 
     def restart(self, ppo, state, hp, update_idx, key):
         with jax.named_scope("ppo/demo_reset"):
             key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
-            start = demo_start_state(ppo.env, ppo.demos, hp, state.back, key_state, ppo.config.num_envs)
+            start, judged = demo_starts(ppo.env, ppo.demos, hp, state.back, key_state, ppo.config.num_envs)
             p = reset_probability(hp, update_idx, state)
             return Restart(
-                hook=reset_hook(start, p),
+                hook=reset_hook(start, p, judged),
                 carry=(state.from_demo, _no_stats(), key_hook),
                 metrics={"reset/probability": p},
             )
