@@ -184,12 +184,9 @@ def check_demos(path: str, env, *, validate: bool = True, state_tol: float = 1e-
         demos = Demos.create(concat_episodes(episodes), sets[0].metadata, source=str(path))
     reports = None
     if validate:
-        import jax
-
+        # A C MuJoCo replay (`winjax.demos.replay`) runs on the host device, also under a GPU.
         on = replay_env(replay_config(demos, env.config.scene, files[0]))
-        # The replay is C MuJoCo, which steps on the host, also where a GPU is JAX's default device.
-        with jax.default_device(jax.devices("cpu")[0]):
-            reports = tuple(run_validator(on, demos, state_tol=state_tol, source=files[0]))
+        reports = tuple(run_validator(on, demos, state_tol=state_tol, source=files[0]))
     return CheckedDemos(demos=demos, sources=tuple(sources), reports=reports)
 
 
