@@ -360,6 +360,8 @@ def test_paper_task_cpu_records_the_curriculum(paper_task):
         assert d["update"] == list(range(p.budget_updates)) and d["demo_steps"] > 5000
         assert all(0.0 <= q <= 1.0 for q in d["frontier_q50"])
         assert d["probability"][0] == pytest.approx(0.9)  # reset_fraction while moving back
+        shares = [x for x in d["collided"] + d["timed_out"] if x is not None]
+        assert shares and all(0.0 <= x <= 1.0 for x in shares)
     assert os.path.getsize(os.path.join(out, "convergence_paper-task-cpu_curriculum.png")) > 10_000
     text = report(p, r)
     assert "reverse-then-forward curriculum" in text and "M2 d1 N4 reset" in text

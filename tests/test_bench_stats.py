@@ -133,6 +133,11 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
         dict(row, seed=0, reset_forward=0, policy_std=0.2, approx_kl=0.01),
         dict(row, seed=1, reset_forward=-1, policy_std=0.4, approx_kl=0.03),
     ]
+    outcomes = [
+        dict(reset_ended=3, reset_collisions=1, reset_timeouts=2),
+        dict(reset_ended=1, reset_collisions=1, reset_timeouts=0),
+    ]
+    rows = [dict(r, **o) for r, o in zip(rows, outcomes, strict=True)]
     w = {
         "settings": [setting],
         "agents": [(setting, 0), (setting, 1)],
@@ -142,3 +147,9 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
     d = curves.curriculum(w)[setting.name]
     assert d["forward_share"] == [0.5] and d["frontier_q50"] == [0.5] and d["demo_steps"] == 60
     np.testing.assert_allclose([d["policy_std"][0], d["approx_kl"][0]], [0.3, 0.02])
+    # Outcomes pooled over the seeds' ended frontier episodes: 2 of 4 collided, 2 of 4 timed out.
+    assert d["collided"] == [0.5] and d["timed_out"] == [0.5]
+    # No frontier episode ended: no share, rather than a 0 that reads as none collided.
+    for r in rows:
+        r.update(reset_ended=0, reset_collisions=0, reset_timeouts=0)
+    assert curves.curriculum(w)[setting.name]["collided"] == [None]

@@ -139,7 +139,14 @@ def test_reset_schedule_and_curriculum():
 
     def advance(s, ended, successes, active=on, h=hp):
         return D.advance_curriculum(
-            s, D.ResetStats(jnp.int32(ended), jnp.int32(ended), jnp.int32(successes)), h, active, flags, last
+            s,
+            D.ResetStats(
+                jnp.int32(ended), jnp.int32(ended), jnp.int32(successes), jnp.int32(0), jnp.int32(0)
+            ),
+            h,
+            active,
+            flags,
+            last,
         )
 
     moved, kept, off = advance(state, 4, 2), advance(state, 4, 1), advance(state, 4, 4, ~on)
@@ -240,7 +247,7 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
         P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
     )
     zero = jnp.zeros((), jnp.int32)
-    carry = (jnp.array([True, True, False]), D.ResetStats(zero, zero, zero), jax.random.key(1))
+    carry = (jnp.array([True, True, False]), D.ResetStats(zero, zero, zero, zero, zero), jax.random.key(1))
     (from_demo, stats, _), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
     np.testing.assert_array_equal(out.obs[:, 0], [7.0, 1.0, 7.0])
     np.testing.assert_array_equal(out.step, [2, 0, 2])
@@ -248,6 +255,21 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     np.testing.assert_array_equal(from_demo, [True, True, True])
     # Env 0's demo-started episode ended in a success; env 2's episode was not demo-started.
     assert (int(stats.starts), int(stats.ended), int(stats.successes)) == (2, 1, 1)
+    assert (int(stats.collisions), int(stats.timeouts)) == (0, 0)
+    # With every episode demo-started, env 2's ends in a collision (terminated at a penalty), or, cut
+    # at its horizon, in a timeout.
+    everyone = (jnp.ones(3, bool), *carry[1:])
+    (_, collided, _), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
+    (_, cut, _), _ = D.reset_hook(start, jnp.float32(1.0))(
+        everyone, nxt.replace(truncated=jnp.array([False, False, True]))
+    )
+    assert [int(x) for x in (collided.ended, collided.successes, collided.collisions, collided.timeouts)] == [
+        2,
+        1,
+        1,
+        0,
+    ]
+    assert [int(x) for x in (cut.ended, cut.successes, cut.collisions, cut.timeouts)] == [2, 1, 0, 1]
     _, same = D.reset_hook(start, jnp.float32(0.0))(carry, nxt)
     for a, b in zip(_leaves(same), _leaves(nxt), strict=True):
         np.testing.assert_array_equal(a, b)

@@ -110,7 +110,8 @@ def demo_diagnostics(w: dict) -> dict:
 def curriculum(w: dict) -> dict:
     """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
     of the demo walked back (median and quartiles), success from the frontier, the share of the
-    seeds in the forward phase, p_k, and the policy's standard deviation and approximate KL (medians).
+    seeds in the forward phase, p_k, the shares of the update's frontier episodes that ended in a
+    collision or at their horizon, and the policy's standard deviation and approximate KL (medians).
     Empty without the strategy."""
     lengths = w.get("demo_starts")
     rows: dict[str, dict[int, list[dict]]] = {}
@@ -129,7 +130,7 @@ def curriculum(w: dict) -> dict:
             for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")
             + ("policy_std", "approx_kl")
         }
-        d |= {"forward_share": [], "probability": [], "demo_steps": span}
+        d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "demo_steps": span}
         for u in sorted(by_update):
             rs = by_update[u]
             if all(r.get("reset_frontier_steps") is not None for r in rs):
@@ -148,6 +149,12 @@ def curriculum(w: dict) -> dict:
             # 0 is the forward phase's first update, not a missing value.
             d["forward_share"].append(float(np.mean([f is not None and f >= 0 for f in forward])))
             d["probability"].append(float(np.mean([r.get("reset_probability") or 0.0 for r in rs])))
+            # How this update's judged demo-started episodes ended, pooled over seeds (None if none
+            # ended): a frontier that stalls on collisions wants another fix than one that times out.
+            ended = sum(r.get("reset_ended") or 0 for r in rs)
+            for k, col in (("collided", "reset_collisions"), ("timed_out", "reset_timeouts")):
+                n = sum(r.get(col) or 0 for r in rs)
+                d[k].append(float(n / ended) if ended and all(r.get(col) is not None for r in rs) else None)
             # The learner's state beside the frontier's (median over seeds): a stall with a shrinking
             # policy and a growing KL is the learner's, not the curriculum's.
             for k in ("policy_std", "approx_kl"):

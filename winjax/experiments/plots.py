@@ -195,30 +195,72 @@ def plot_diagnostics(results: dict, path: str) -> str | None:
     return path
 
 
+def _trailing_mean(y, window: int) -> np.ndarray:
+    """The mean of each value and the ``window - 1`` before it, skipping missing ones (NaN)."""
+    y = np.asarray([np.nan if v is None else v for v in y], float)
+    out = np.full(len(y), np.nan)
+    for i in range(len(y)):
+        part = y[max(0, i - window + 1) : i + 1]
+        if np.isfinite(part).any():
+            out[i] = np.nanmean(part)
+    return out
+
+
 def plot_curriculum(results: dict, path: str) -> str | None:
-    """The reverse-then-forward curriculum per demonstration: how far back the frontier stands (the
-    median seed, with quartiles), success from the frontier, and the chance p_k that an episode starts
-    at it."""
+    """The reverse-then-forward curriculum, one colour a strategy: how far back the frontier stands
+    (each demonstration's median seed thin, the median over demonstrations thick), success from the
+    frontier, how the frontier's episodes end (collided solid, timed out dashed) and the chance p_k
+    that an episode starts at it; rates as 20-update trailing means."""
     cur = results.get("curriculum") or {}
     if not cur:
         return None
-    fig = Figure(figsize=(13, 3.6))
-    axes = fig.subplots(1, 3)
-    colors = matplotlib.colormaps["tab10"](np.arange(len(cur)) % 10)
-    for color, (name, d) in zip(colors, sorted(cur.items()), strict=True):
-        u = np.asarray(d["update"], float)
-        axes[0].plot(u, d["frontier_q50"], color=color, label=name)
-        axes[0].fill_between(u, d["frontier_q25"], d["frontier_q75"], color=color, alpha=0.15)
-        axes[1].plot(u, d["frontier_rate"], color=color)
-        axes[2].plot(u, d["probability"], color=color)
-    titles = ("frontier: fraction of the demo walked back", "success from the frontier", "p_k (start at it)")
+    by_strategy: dict[str, list[dict]] = {}
+    for name, d in sorted(cur.items()):
+        parsed = _parse(name)
+        by_strategy.setdefault(parsed[2] if parsed else name, []).append(d)
+    fig = Figure(figsize=(16, 4.2))
+    axes = fig.subplots(1, 4)
+    colors = matplotlib.colormaps["tab10"](np.arange(len(by_strategy)) % 10)
+    window = 20
+    # (panel, key, rate, line style): a rate restarts whenever the frontier moves, so it is smoothed.
+    panels = (
+        (0, "frontier_q50", False, "-"),
+        (1, "frontier_rate", True, "-"),
+        (2, "collided", True, "-"),
+        (2, "timed_out", True, "--"),
+        (3, "probability", False, "-"),
+    )
+    for color, (strategy, runs) in zip(colors, by_strategy.items(), strict=True):
+        for i, key, rate, style in panels:
+            ys = []
+            for d in runs:
+                if key not in d:  # written before the outcomes were recorded
+                    continue
+                y = _trailing_mean(d[key], window) if rate else np.asarray(d[key], float)
+                axes[i].plot(d["update"], y, color=color, alpha=0.3, lw=0.8, ls=style)
+                ys.append((np.asarray(d["update"], float), y))
+            if not ys:
+                continue
+            n = min(len(y) for _, y in ys)
+            label = None
+            if i == 0:
+                label = f"{strategy} ({len(runs)} demo{'s' if len(runs) > 1 else ''})"
+            with np.errstate(all="ignore"):
+                median = np.nanmedian(np.stack([y[:n] for _, y in ys]), axis=0)
+            axes[i].plot(ys[0][0][:n], median, color=color, lw=2.2, ls=style, label=label)
+    titles = (
+        "frontier: fraction of the demo walked back",
+        f"success from the frontier ({window}-update mean)",
+        "frontier episodes: collided (solid), timed out (dashed)",
+        "p_k (start at it)",
+    )
     for ax, title in zip(axes, titles, strict=True):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("update")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=6, ncol=2)
-    fig.tight_layout()
+    fig.legend(loc="lower center", ncol=min(len(by_strategy), 3), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path, dpi=100)
     return path
 

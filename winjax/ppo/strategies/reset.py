@@ -129,11 +129,14 @@ class ResetState:
 
 @struct.dataclass
 class ResetStats:
-    """Counts of one rollout: demo starts made, demo-started episodes that ended, and their successes."""
+    """Counts of one rollout: demo starts made, demo-started episodes that ended, and how they ended:
+    installed (successes), terminated otherwise (collisions) or cut at their horizon (timeouts)."""
 
     starts: jax.Array
     ended: jax.Array
     successes: jax.Array
+    collisions: jax.Array
+    timeouts: jax.Array
 
 
 def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> jax.Array:
@@ -229,6 +232,8 @@ def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
         done = nxt.done
         chosen = done & jax.random.bernoulli(key_pick, p, done.shape)
         success = done & ~nxt.truncated & (nxt.reward > 0)
+        # Terminated without the install's reward: a collision (the paper's task ends on no other event).
+        collision = done & ~nxt.truncated & (nxt.reward <= 0)
         ended = done & from_demo
 
         def pick(fresh, old):
@@ -255,6 +260,8 @@ def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
             starts=stats.starts + jnp.sum(chosen.astype(jnp.int32)),
             ended=stats.ended + jnp.sum(ended.astype(jnp.int32)),
             successes=stats.successes + jnp.sum((ended & success).astype(jnp.int32)),
+            collisions=stats.collisions + jnp.sum((ended & collision).astype(jnp.int32)),
+            timeouts=stats.timeouts + jnp.sum((ended & nxt.truncated).astype(jnp.int32)),
         )
         # Only starts the frontier is judged by count as demo-started in its success rate.
         counted = chosen if judged is None else chosen & judged
@@ -302,7 +309,7 @@ def advance_curriculum(
 
 def _no_stats() -> ResetStats:
     zero = jnp.zeros((), jnp.int32)
-    return ResetStats(zero, zero, zero)
+    return ResetStats(zero, zero, zero, zero, zero)
 
 
 class Reset(Strategy):
@@ -314,6 +321,8 @@ class Reset(Strategy):
         "reset/starts": np.int32(0),
         "reset/ended": np.int32(0),
         "reset/successes": np.int32(0),
+        "reset/collisions": np.int32(0),
+        "reset/timeouts": np.int32(0),
         "reset/frontier": np.int32(0),
         "reset/frontier_steps": np.int32(0),
         "reset/frontier_rate": np.float32(0.0),
@@ -365,6 +374,8 @@ class Reset(Strategy):
             "reset/starts": stats.starts,
             "reset/ended": stats.ended,
             "reset/successes": stats.successes,
+            "reset/collisions": stats.collisions,
+            "reset/timeouts": stats.timeouts,
             "reset/frontier": state.back,
             # Demo steps back from the last start, whether ``back`` counts steps or motion.
             "reset/frontier_steps": last - reset_start_index(ppo.demos, hp, state.back),
