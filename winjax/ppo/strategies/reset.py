@@ -130,7 +130,8 @@ class ResetState:
 @struct.dataclass
 class ResetStats:
     """Counts of one rollout: demo starts made, demo-started episodes that ended, and how they ended:
-    installed (successes), terminated otherwise (collisions) or cut at their horizon (timeouts)."""
+    installed (successes), terminated otherwise (collisions) or cut at their horizon or at a
+    non-finite state (timeouts)."""
 
     starts: jax.Array
     ended: jax.Array
