@@ -248,12 +248,32 @@ def test_cli_set_changes_the_presets_env_learner_and_hparams(capsys):
         build_parser().parse_args(["bench", "convergence", "--preset", "paper-task", "--demos", "none"])
     )
     assert alone.demos == () and [s.name for s in alone.settings()] == ["M1"]
+    # A setting no variant of the chosen strategies sets goes through.
+    kept = ["--strategies", "recompute+dapg+reset@paced-all-slow", "--set", "hp.gamma=0.997"]
+    both = cli.resolve(
+        build_parser().parse_args(["bench", "convergence", "--preset", "paper-task-strategies", *kept])
+    )
+    assert float(both.hp.gamma) == pytest.approx(0.997)
     for bad, message in (
         (["--set", "env.action_scale=-1"], "EnvConfig.action_scale must be a finite number > 0, got -1.0"),
         (["--set", "env.nope=1"], "unknown setting env.nope"),
         (["--set", "run.eval_every=3"], "--set run.eval_every=3: a benchmark's run settings are its"),
     ):
         assert main(["bench", "convergence", "--preset", "paper-task-fidelity", *bad]) == 2
+        assert capsys.readouterr().err.strip().startswith(f"winjax: error: {message}")
+    # A variant's own setting would win over --set for its agents: refused, naming both.
+    strategies = ["--strategies", "paper,recompute+dapg+reset@paced-all-slow"]
+    for bad, message in (
+        (
+            ["--set", "hp.reset_pace=0.3"],
+            "--set hp.reset_pace=0.3: the variant of recompute+dapg+reset@paced",
+        ),
+        (
+            ["--set", "hp.policy_lr=1e-4"],
+            "--set hp.policy_lr=1e-4: the variant of recompute+dapg+reset@paced",
+        ),
+    ):
+        assert main(["bench", "convergence", "--preset", "paper-task-strategies", *strategies, *bad]) == 2
         assert capsys.readouterr().err.strip().startswith(f"winjax: error: {message}")
 
 

@@ -165,6 +165,23 @@ def _overridden(p, overrides) -> dict:
     return {"env": done.env, "ppo": done.ppo, "hp": done.hp}
 
 
+def _check_variants_leave(p, strategies, overrides) -> None:
+    """Refuses ``--set hp.X`` where a strategy's variant sets X itself: the variant's value would win
+    for its agents, and the flag would change nothing there."""
+    for item in overrides:
+        section, _, rest = item.partition(".")
+        if section.strip() != "hp":
+            continue
+        field = rest.partition("=")[0].strip().replace(".", "_")
+        for st in strategies:
+            own = p.hp_changes(st)
+            if field in own:
+                raise ValueError(
+                    f"--set {item}: the variant of {st} sets {field} itself (to {own[field]:g}), which its "
+                    "agents would keep; choose a variant without it, or a strategy without a variant"
+                )
+
+
 def resolve(args):
     """The preset with the command line's changes (each checked, naming the flag)."""
     p = preset(args.preset)
@@ -204,6 +221,7 @@ def resolve(args):
             check_strategies(dataclasses.replace(p.ppo, demo_strategy=p.composition(name)).demo_strategies)
         changes["strategies"] = names
     if args.overrides:
+        _check_variants_leave(p, changes.get("strategies", p.strategies), args.overrides)
         changes.update(_overridden(dataclasses.replace(p, **changes), args.overrides))
     if args.with_brax and not args.solo_only:
         raise ValueError("--with-brax goes with --solo-only (the full run has brax unless --no-peers)")
