@@ -374,6 +374,12 @@ _VARIANTS = (
     # updates, success from it falling from 0.4 to 0.1): an entropy bonus against the shrinking policy,
     # or starts spread over the whole demo behind the frontier against forgetting what comes after it.
     ("paced-all-slow-ent", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("ent_coef", 0.005))),
+    # gamma 0.997: a discount horizon of about 330 control steps (5.5 s at 60 Hz) instead of 100. The
+    # paper's 0.99 suits an episode the paper's agent finishes within 90 steps; winjax's arm takes a few
+    # hundred control steps from before the lift to the opening, where 0.99 leaves 0.99^300 = 5 % of
+    # the installation's reward. On a CPU run of demo 0 the frontier passed the lift, where it stalled
+    # at 0.99, by update 60.
+    ("paced-all-slow-g997", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("gamma", 0.997))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
