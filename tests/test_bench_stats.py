@@ -153,3 +153,19 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
     for r in rows:
         r.update(reset_ended=0, reset_collisions=0, reset_timeouts=0)
     assert curves.curriculum(w)[setting.name]["collided"] == [None]
+
+
+def test_curriculum_report_line_gives_how_the_last_frontier_episodes_ended():
+    from winjax.experiments.report import curriculum_lines
+
+    d = dict(update=[0, 1, 2], frontier_q50=[0.2, 0.5, 1.0], forward_share=[0.0, 0.0, 1.0])
+    (line,) = curriculum_lines(
+        {"M2 d0 N9 reset": dict(d, collided=[None, 0.5, 0.1], timed_out=[None, 0.5, 0.3])}
+    )
+    assert "frontier at the demo's start: update 2; forward phase (half the seeds): update 2" in line
+    assert line.endswith(
+        "median frontier at the end 100% of the demo; its episodes of the last 20 updates: 30% collided, 40% timed out"
+    )
+    # A record written before the outcomes were kept reads as it did.
+    (old,) = curriculum_lines({"M2 d0 N9 reset": d})
+    assert old.endswith("median frontier at the end 100% of the demo")

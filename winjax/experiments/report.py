@@ -113,7 +113,8 @@ def solo_line(s: dict) -> str:
 
 def curriculum_lines(curriculum: dict) -> list[str]:
     """The report's view of the curriculum: when the median seed's frontier reached the demo's first
-    state, and when half the seeds had begun the forward phase."""
+    state, when half the seeds had begun the forward phase, and how the frontier's episodes of the
+    last 20 updates ended (where the record has it)."""
     lines = []
     for name, d in sorted(curriculum.items()):
         u = np.asarray(d["update"])
@@ -121,10 +122,17 @@ def curriculum_lines(curriculum: dict) -> list[str]:
         forward = u[np.asarray(d["forward_share"]) >= 0.5]
         at = lambda x: f"update {int(x[0])}" if len(x) else "never"  # noqa: E731
         last = d["frontier_q50"][-1] if d["frontier_q50"] else 0.0
-        lines.append(
+        line = (
             f"  {name:<26} frontier at the demo's start: {at(reached)}; forward phase (half the seeds): "
             f"{at(forward)}; median frontier at the end {last:.0%} of the demo"
         )
+        shares = {k: [x for x in d.get(k, [])[-20:] if x is not None] for k in ("collided", "timed_out")}
+        if all(shares.values()):
+            collided, timed_out = (float(np.mean(v)) for v in shares.values())
+            line += (
+                f"; its episodes of the last 20 updates: {collided:.0%} collided, {timed_out:.0%} timed out"
+            )
+        lines.append(line)
     return lines
 
 
