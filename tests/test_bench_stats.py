@@ -134,8 +134,8 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
         dict(row, seed=1, reset_forward=-1, policy_std=0.4, approx_kl=0.03),
     ]
     outcomes = [
-        dict(reset_ended=3, reset_collisions=1, reset_timeouts=2),
-        dict(reset_ended=1, reset_collisions=1, reset_timeouts=0),
+        dict(reset_ended=3, reset_collisions=1, reset_timeouts=2, reset_picked=3),
+        dict(reset_ended=1, reset_collisions=1, reset_timeouts=0, reset_picked=0),
     ]
     rows = [dict(r, **o) for r, o in zip(rows, outcomes, strict=True)]
     w = {
@@ -148,10 +148,10 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
     assert d["forward_share"] == [0.5] and d["frontier_q50"] == [0.5] and d["demo_steps"] == 60
     np.testing.assert_allclose([d["policy_std"][0], d["approx_kl"][0]], [0.3, 0.02])
     # Outcomes pooled over the seeds' ended frontier episodes: 2 of 4 collided, 2 of 4 timed out.
-    assert d["collided"] == [0.5] and d["timed_out"] == [0.5]
+    assert d["collided"] == [0.5] and d["timed_out"] == [0.5] and d["picked"] == [0.75]
     # No frontier episode ended: no share, rather than a 0 that reads as none collided.
     for r in rows:
-        r.update(reset_ended=0, reset_collisions=0, reset_timeouts=0)
+        r.update(reset_ended=0, reset_collisions=0, reset_timeouts=0, reset_picked=0)
     assert curves.curriculum(w)[setting.name]["collided"] == [None]
 
 
@@ -159,12 +159,12 @@ def test_curriculum_report_line_gives_how_the_last_frontier_episodes_ended():
     from winjax.experiments.report import curriculum_lines
 
     d = dict(update=[0, 1, 2], frontier_q50=[0.2, 0.5, 1.0], forward_share=[0.0, 0.0, 1.0])
-    (line,) = curriculum_lines(
-        {"M2 d0 N9 reset": dict(d, collided=[None, 0.5, 0.1], timed_out=[None, 0.5, 0.3])}
-    )
+    outcomes = dict(collided=[None, 0.5, 0.1], timed_out=[None, 0.5, 0.3], picked=[None, 0.2, 0.4])
+    (line,) = curriculum_lines({"M2 d0 N9 reset": dict(d, **outcomes)})
     assert "frontier at the demo's start: update 2; forward phase (half the seeds): update 2" in line
     assert line.endswith(
-        "median frontier at the end 100% of the demo; its episodes of the last 20 updates: 30% collided, 40% timed out"
+        "median frontier at the end 100% of the demo; its episodes of the last 20 updates: 30% collided, 40% timed out, "
+        "30% had picked the window up"
     )
     # A record written before the outcomes were kept reads as it did.
     (old,) = curriculum_lines({"M2 d0 N9 reset": d})

@@ -140,9 +140,7 @@ def test_reset_schedule_and_curriculum():
     def advance(s, ended, successes, active=on, h=hp):
         return D.advance_curriculum(
             s,
-            D.ResetStats(
-                jnp.int32(ended), jnp.int32(ended), jnp.int32(successes), jnp.int32(0), jnp.int32(0)
-            ),
+            D.ResetStats(jnp.int32(ended), jnp.int32(ended), jnp.int32(successes), *[jnp.int32(0)] * 3),
             h,
             active,
             flags,
@@ -247,8 +245,9 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
         P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
     )
     zero = jnp.zeros((), jnp.int32)
-    carry = (jnp.array([True, True, False]), D.ResetStats(zero, zero, zero, zero, zero), jax.random.key(1))
-    (from_demo, stats, _), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
+    stats0 = D.ResetStats(*[zero] * 6)
+    carry = (jnp.array([True, True, False]), stats0, jax.random.key(1), jnp.zeros(3, bool))
+    (from_demo, stats, _, held), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
     np.testing.assert_array_equal(out.obs[:, 0], [7.0, 1.0, 7.0])
     np.testing.assert_array_equal(out.step, [2, 0, 2])
     np.testing.assert_array_equal(out.reward, nxt.reward)  # the finished episode's step is kept
@@ -256,11 +255,13 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     # Env 0's demo-started episode ended in a success; env 2's episode was not demo-started.
     assert (int(stats.starts), int(stats.ended), int(stats.successes)) == (2, 1, 1)
     assert (int(stats.collisions), int(stats.timeouts)) == (0, 0)
+    # A probe has no pickup flag: only the installed episode counts as having picked up.
+    assert int(stats.picked) == 1 and not np.any(held)
     # With every episode demo-started, env 2's ends in a collision (terminated at a penalty), or, cut
     # at its horizon, in a timeout.
     everyone = (jnp.ones(3, bool), *carry[1:])
-    (_, collided, _), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
-    (_, cut, _), _ = D.reset_hook(start, jnp.float32(1.0))(
+    (_, collided, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
+    (_, cut, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(
         everyone, nxt.replace(truncated=jnp.array([False, False, True]))
     )
     assert [int(x) for x in (collided.ended, collided.successes, collided.collisions, collided.timeouts)] == [
@@ -274,11 +275,55 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     for a, b in zip(_leaves(same), _leaves(nxt), strict=True):
         np.testing.assert_array_equal(a, b)
     # Starts the frontier is not judged by still start episodes, but those episodes do not count.
-    (judged_from_demo, _, _), judged_out = D.reset_hook(
+    (judged_from_demo, _, _, _), judged_out = D.reset_hook(
         start, jnp.float32(1.0), jnp.array([True, True, False])
     )(carry, nxt)
     np.testing.assert_array_equal(judged_out.obs[:, 0], [7.0, 1.0, 7.0])
     np.testing.assert_array_equal(judged_from_demo, [True, True, False])
+
+
+def test_reset_hook_counts_the_ended_episodes_that_had_picked_up():
+    from flax import struct
+
+    @struct.dataclass
+    class Task:
+        picked_reward_given: jax.Array
+
+    @struct.dataclass
+    class State:
+        physics: jax.Array
+        obs: jax.Array
+        step: jax.Array
+        task: Task
+        done: jax.Array
+        truncated: jax.Array
+        reward: jax.Array
+
+    def state(done, picked, truncated=(False,) * 3):
+        return State(
+            physics=jnp.zeros((3, 2)),
+            obs=jnp.zeros((3, 1)),
+            step=jnp.zeros(3, jnp.int32),
+            task=Task(jnp.array(picked)),
+            done=jnp.array(done),
+            truncated=jnp.array(truncated),
+            reward=jnp.where(jnp.array(done) & ~jnp.array(truncated), -1.0, -1 / 3000),
+        )
+
+    hook = D.reset_hook(state((False,) * 3, (False,) * 3), jnp.float32(0.0))
+    carry = (
+        jnp.ones(3, bool),
+        D.ResetStats(*[jnp.zeros((), jnp.int32)] * 6),
+        jax.random.key(0),
+        jnp.zeros(3, bool),
+    )
+    # Env 0 picks the window up; then envs 0 and 1 time out, and the auto-reset clears their flags.
+    carry, _ = hook(carry, state((False,) * 3, (True, False, False)))
+    np.testing.assert_array_equal(carry[3], [True, False, False])
+    carry, _ = hook(carry, state((True, True, False), (False,) * 3, truncated=(True, True, False)))
+    stats = carry[1]
+    assert [int(x) for x in (stats.ended, stats.timeouts, stats.picked)] == [2, 2, 1]
+    np.testing.assert_array_equal(carry[3], [False, False, False])
 
 
 def test_the_frontier_is_judged_by_the_starts_near_it():

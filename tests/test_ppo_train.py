@@ -112,7 +112,8 @@ ROW_COLUMNS = """update_idx episodes episode_return episode_length reward_mean p
 approx_kl clip_frac grad_norm explained_variance policy_std sgd_steps kl_stopped demo_active demo_rows
 demo_ratio demo_clip_frac demo_abs_adv demo_abs_adv_raw demo_adv_mean demo_adv_raw_mean
 demo_log_ratio_mean demo_log_ratio_std demo_ratio_q10 demo_ratio_q50 demo_ratio_q90 demo_clip_frac_start
-demo_grad_share dapg_loss sil_loss dapg_weight sil_rows reset_starts reset_ended reset_successes reset_back
+demo_grad_share dapg_loss sil_loss dapg_weight sil_rows reset_starts reset_ended reset_successes reset_collisions
+reset_timeouts reset_picked reset_back
 reset_frontier_steps reset_frontier_rate reset_forward reset_probability nonfinite_rows nonfinite_grads env_nonfinite_resets
 nonfinite_actions""".split()
 

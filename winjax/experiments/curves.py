@@ -111,8 +111,8 @@ def curriculum(w: dict) -> dict:
     """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
     of the demo walked back (median and quartiles), success from the frontier, the share of the
     seeds in the forward phase, p_k, the shares of the update's frontier episodes that ended in a
-    collision or at their horizon, and the policy's standard deviation and approximate KL (medians).
-    Empty without the strategy."""
+    collision or at their horizon or had picked the window up, and the policy's standard deviation and
+    approximate KL (medians). Empty without the strategy."""
     lengths = w.get("demo_starts")
     rows: dict[str, dict[int, list[dict]]] = {}
     for g in w["groups"]:
@@ -130,7 +130,8 @@ def curriculum(w: dict) -> dict:
             for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")
             + ("policy_std", "approx_kl")
         }
-        d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "demo_steps": span}
+        d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "picked": []}
+        d["demo_steps"] = span
         for u in sorted(by_update):
             rs = by_update[u]
             if all(r.get("reset_frontier_steps") is not None for r in rs):
@@ -152,7 +153,11 @@ def curriculum(w: dict) -> dict:
             # How this update's judged demo-started episodes ended, pooled over seeds (None if none
             # ended): a frontier that stalls on collisions wants another fix than one that times out.
             ended = sum(r.get("reset_ended") or 0 for r in rs)
-            for k, col in (("collided", "reset_collisions"), ("timed_out", "reset_timeouts")):
+            for k, col in (
+                ("collided", "reset_collisions"),
+                ("timed_out", "reset_timeouts"),
+                ("picked", "reset_picked"),
+            ):
                 n = sum(r.get(col) or 0 for r in rs)
                 d[k].append(float(n / ended) if ended and all(r.get(col) is not None for r in rs) else None)
             # The learner's state beside the frontier's (median over seeds): a stall with a shrinking

@@ -209,7 +209,8 @@ def _trailing_mean(y, window: int) -> np.ndarray:
 def plot_curriculum(results: dict, path: str) -> str | None:
     """The reverse-then-forward curriculum, one colour a strategy: how far back the frontier stands
     (each demonstration's median seed thin, the median over demonstrations thick), success from the
-    frontier, how the frontier's episodes end (collided solid, timed out dashed) and the chance p_k
+    frontier, how the frontier's episodes end (collided solid, timed out dashed, had picked the window
+    up dotted) and the chance p_k
     that an episode starts at it; rates as 20-update trailing means."""
     cur = results.get("curriculum") or {}
     if not cur:
@@ -228,6 +229,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
         (1, "frontier_rate", True, "-"),
         (2, "collided", True, "-"),
         (2, "timed_out", True, "--"),
+        (2, "picked", True, ":"),
         (3, "probability", False, "-"),
     )
     for color, (strategy, runs) in zip(colors, by_strategy.items(), strict=True):
@@ -251,7 +253,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
     titles = (
         "frontier: fraction of the demo walked back",
         f"success from the frontier ({window}-update mean)",
-        "frontier episodes: collided (solid), timed out (dashed)",
+        "frontier episodes: collided -, timed out --, had picked up :",
         "p_k (start at it)",
     )
     for ax, title in zip(axes, titles, strict=True):

@@ -114,7 +114,7 @@ def solo_line(s: dict) -> str:
 def curriculum_lines(curriculum: dict) -> list[str]:
     """The report's view of the curriculum: when the median seed's frontier reached the demo's first
     state, when half the seeds had begun the forward phase, and how the frontier's episodes of the
-    last 20 updates ended (where the record has it)."""
+    last 20 updates ended and whether they had picked the window up (where the record has it)."""
     lines = []
     for name, d in sorted(curriculum.items()):
         u = np.asarray(d["update"])
@@ -132,6 +132,9 @@ def curriculum_lines(curriculum: dict) -> list[str]:
             line += (
                 f"; its episodes of the last 20 updates: {collided:.0%} collided, {timed_out:.0%} timed out"
             )
+            picked = [x for x in d.get("picked", [])[-20:] if x is not None]
+            if picked:
+                line += f", {float(np.mean(picked)):.0%} had picked the window up"
         lines.append(line)
     return lines
 

@@ -63,7 +63,8 @@ Loss statistics are means over the minibatch steps that were applied.
   successful agent rows per step).
 - ``reset/``: ``starts`` (episodes started from a demo state during the rollout), ``ended`` of the
   demo-started episodes and how they ended: ``successes`` (installed), ``collisions`` (terminated
-  otherwise) and ``timeouts`` (cut at their horizon), the curriculum's ``frontier`` (demo steps back from the
+  otherwise) and ``timeouts`` (cut at their horizon), ``picked`` (those of them that had picked the
+  window up), the curriculum's ``frontier`` (demo steps back from the
   demo's end) and ``frontier_rate`` (success rate there since it last moved) after this update,
   ``forward`` (updates into the forward phase, -1: still moving back) and ``probability`` p_k.
 - ``health/``: ``nonfinite_rows`` (rollout rows with a non-finite reward or observation, left out of

@@ -131,13 +131,16 @@ class ResetState:
 class ResetStats:
     """Counts of one rollout: demo starts made, demo-started episodes that ended, and how they ended:
     installed (successes), terminated otherwise (collisions) or cut at their horizon or at a
-    non-finite state (timeouts)."""
+    non-finite state (timeouts); and how many of those that ended had picked the window up (picked:
+    the task's ``picked_reward_given`` flag; always 0 for an env without it). An episode that ends on a
+    rollout's first step counts as picked only if it installed: the hook has not yet seen its flag."""
 
     starts: jax.Array
     ended: jax.Array
     successes: jax.Array
     collisions: jax.Array
     timeouts: jax.Array
+    picked: jax.Array
 
 
 def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> jax.Array:
@@ -222,13 +225,14 @@ def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
     ``start`` is one state for every env, or one per env (a leading ``[B]`` axis).
 
     Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
-    ResetStats, key)``. A demo start keeps the step's reward, done, truncated, terminal_obs, key and
-    nonfinite (they describe the finished episode and the env's own random stream) and takes the
-    physics, observation, episode step and task flags of ``start``.
+    ResetStats, key, held[B])``; ``held``: the env's episode had picked the window up at the last step
+    the hook saw (False at a rollout's start). A demo start keeps the step's reward, done, truncated,
+    terminal_obs, key and nonfinite (they describe the finished episode and the env's own random
+    stream) and takes the physics, observation, episode step and task flags of ``start``.
     """
 
     def hook(carry, nxt: EnvState):
-        from_demo, stats, key = carry
+        from_demo, stats, key, held = carry
         key, key_pick = jax.random.split(key)
         done = nxt.done
         chosen = done & jax.random.bernoulli(key_pick, p, done.shape)
@@ -263,11 +267,15 @@ def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
             successes=stats.successes + jnp.sum((ended & success).astype(jnp.int32)),
             collisions=stats.collisions + jnp.sum((ended & collision).astype(jnp.int32)),
             timeouts=stats.timeouts + jnp.sum((ended & nxt.truncated).astype(jnp.int32)),
+            picked=stats.picked + jnp.sum((ended & (held | success)).astype(jnp.int32)),
         )
+        # After the replacement: a demo start past the pickup begins its episode holding the window.
+        flag = getattr(nxt.task, "picked_reward_given", None)
+        held = jnp.zeros_like(held) if flag is None else flag.astype(bool)
         # Only starts the frontier is judged by count as demo-started in its success rate.
         counted = chosen if judged is None else chosen & judged
         from_demo = jnp.where(done, counted, from_demo)
-        return (from_demo, stats, key), nxt
+        return (from_demo, stats, key, held), nxt
 
     return hook
 
@@ -310,7 +318,7 @@ def advance_curriculum(
 
 def _no_stats() -> ResetStats:
     zero = jnp.zeros((), jnp.int32)
-    return ResetStats(zero, zero, zero, zero, zero)
+    return ResetStats(zero, zero, zero, zero, zero, zero)
 
 
 class Reset(Strategy):
@@ -324,6 +332,7 @@ class Reset(Strategy):
         "reset/successes": np.int32(0),
         "reset/collisions": np.int32(0),
         "reset/timeouts": np.int32(0),
+        "reset/picked": np.int32(0),
         "reset/frontier": np.int32(0),
         "reset/frontier_steps": np.int32(0),
         "reset/frontier_rate": np.float32(0.0),
@@ -352,7 +361,8 @@ class Reset(Strategy):
         p = reset_probability(hp, jnp.zeros((), jnp.int32), reset)
         everyone = env_state.replace(done=jnp.ones_like(env_state.done))
         hook = reset_hook(start, p, judged)
-        (from_demo, _, _), started = hook((reset.from_demo, _no_stats(), key_hook), everyone)
+        carry = (reset.from_demo, _no_stats(), key_hook, jnp.zeros((num_envs,), bool))
+        (from_demo, _, _, _), started = hook(carry, everyone)
         return started.replace(done=env_state.done), reset.replace(from_demo=from_demo)
 
     def restart(self, ppo, state, hp, update_idx, key):
@@ -362,12 +372,12 @@ class Reset(Strategy):
             p = reset_probability(hp, update_idx, state)
             return Restart(
                 hook=reset_hook(start, p, judged),
-                carry=(state.from_demo, _no_stats(), key_hook),
+                carry=(state.from_demo, _no_stats(), key_hook, jnp.zeros_like(state.from_demo)),
                 metrics={"reset/probability": p},
             )
 
     def finish(self, ppo, state, restart_carry, hp, update_idx):
-        from_demo, stats, _ = restart_carry
+        from_demo, stats, _, _ = restart_carry
         active = update_idx < hp.demo.updates
         last = last_start(ppo.demos, hp)
         state = advance_curriculum(state, stats, hp, active, from_demo, last)
@@ -377,6 +387,7 @@ class Reset(Strategy):
             "reset/successes": stats.successes,
             "reset/collisions": stats.collisions,
             "reset/timeouts": stats.timeouts,
+            "reset/picked": stats.picked,
             "reset/frontier": state.back,
             # Demo steps back from the last start, whether ``back`` counts steps or motion.
             "reset/frontier_steps": last - reset_start_index(ppo.demos, hp, state.back),
