@@ -24,6 +24,7 @@ cpu() {
   winjax bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 3 --strategies recompute+dapg+reset@paced-all-slow --eval-every 50 --budget-minutes 50 --no-peers --no-progress --out runs/curriculum_long_cpu
   winjax bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --strategies recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-wide --budget-updates 300 --eval-every 50 --budget-minutes 25 --no-peers --no-progress --out runs/curriculum_wide_cpu
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies reset@paced-all-slow,reset@paced-all-slow-g997,recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-g997 --budget-updates 250 --eval-every 125 --budget-minutes 30 --no-peers --no-progress --out runs/curriculum_rows_cpu
+  python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies reset@paced-all-slow,recompute+dapg+reset@paced-all-slow --budget-updates 200 --eval-every 100 --budget-minutes 25 --no-peers --no-progress --out runs/picked_cpu
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
   python -m winjax.bench.recorder_latency --seconds 30 --out runs/recorder_latency_cpu_1.json
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
