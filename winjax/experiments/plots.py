@@ -250,6 +250,11 @@ def plot_curriculum(results: dict, path: str) -> str | None:
             with np.errstate(all="ignore"):
                 median = np.nanmedian(np.stack([y[:n] for _, y in ys]), axis=0)
             axes[i].plot(ys[0][0][:n], median, color=color, lw=2.2, ls=style, label=label)
+    if not any(line.get_xydata().size for line in axes[2].get_lines()):
+        # A record written before the outcomes were counted.
+        axes[2].text(
+            0.5, 0.5, "not recorded in this run", ha="center", va="center", transform=axes[2].transAxes
+        )
     titles = (
         "frontier: fraction of the demo walked back",
         f"success from the frontier ({window}-update mean)",
