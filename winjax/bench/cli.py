@@ -172,7 +172,7 @@ def _check_variants_leave(p, strategies, overrides) -> None:
         section, _, rest = item.partition(".")
         if section.strip() != "hp":
             continue
-        field = rest.partition("=")[0].strip().replace(".", "_")
+        field = rest.partition("=")[0].strip()
         for st in strategies:
             own = p.hp_changes(st)
             if field in own:
@@ -221,8 +221,9 @@ def resolve(args):
             check_strategies(dataclasses.replace(p.ppo, demo_strategy=p.composition(name)).demo_strategies)
         changes["strategies"] = names
     if args.overrides:
-        _check_variants_leave(p, changes.get("strategies", p.strategies), args.overrides)
         changes.update(_overridden(dataclasses.replace(p, **changes), args.overrides))
+        # After the parser's checks, so a malformed or unknown setting gets their message.
+        _check_variants_leave(p, changes.get("strategies", p.strategies), args.overrides)
     if args.with_brax and not args.solo_only:
         raise ValueError("--with-brax goes with --solo-only (the full run has brax unless --no-peers)")
     if args.no_solo:

@@ -250,7 +250,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
             with np.errstate(all="ignore"):
                 median = np.nanmedian(np.stack([y[:n] for _, y in ys]), axis=0)
             axes[i].plot(ys[0][0][:n], median, color=color, lw=2.2, ls=style, label=label)
-    if not any(line.get_xydata().size for line in axes[2].get_lines()):
+    if not any("collided" in d for d in cur.values()):
         # A record written before the outcomes were counted.
         axes[2].text(
             0.5, 0.5, "not recorded in this run", ha="center", va="center", transform=axes[2].transAxes
