@@ -42,6 +42,9 @@ cpu() {
 }
 
 h100() {
+  # The paper's task: its protocol, and the reset curriculum without and with demo rows (--out as recorded)
+  python -m winjax.cli bench convergence --preset paper-task --budget-minutes 9 --out /root/out/papertask --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 3 --n-values 500 --strategies reset@paced-all-slow,reset@paced-all-slow-wide,recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-g997 --budget-minutes 6.5 --out /root/out/strategies --no-progress
   python benchmarks/convergence.py --preset shaped-strategies --budget-minutes 5 --no-peers --no-solo --out runs/strategies_shaped_h100
   python benchmarks/convergence.py --preset shaped-n-sweep --budget-minutes 6 --no-solo --no-peers --out runs/full_shaped_h100
   python benchmarks/convergence.py --preset shaped-protocol --solo-only --seed 0 --out runs/solo_shaped_h100
@@ -58,7 +61,6 @@ h200() {
   # The paper's task: M1 against the paper's M2, and the curriculum at its budget (--out as recorded)
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 3 --strategies paper,recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-wide --budget-minutes 5.5 --out /root/out/strategies --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --strategies recompute+dapg+reset@paced-all,recompute+dapg+reset@paced-all-slow --budget-minutes 1.5 --out /root/out/curric --no-progress
-  python -m winjax.cli bench convergence --preset paper-task --budget-minutes 7 --out /root/out/papertask --no-progress
   python -m winjax.cli bench convergence --preset paper-task-n-sweep --seeds 2 --budget-minutes 5.5 --out /root/out/nsweep --no-progress
   python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 --out runs/train_mjx_warp_brax_h200.json
   python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 64 --out runs/tune_njmax64_shaped_h200.json

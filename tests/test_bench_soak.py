@@ -26,3 +26,23 @@ def test_the_sampler_counts_compilations_and_reads_memory():
     sampler(info)
     (s,) = sampler.samples
     assert s["update"] == 7 and s["compiles"] == 2 and s["host_rss_bytes"] > 10 * 2**20
+
+
+def test_a_soak_writes_its_record_after_every_chunk_and_marks_the_last_complete(tmp_path, monkeypatch):
+    import json
+
+    import winjax.ppo.driver as driver
+
+    def fake_train(env, ppo, hp, run, callbacks=(), **kw):
+        for u in (10, 20, 30):
+            for cb in callbacks:
+                cb(type("Info", (), {"updates": u, "steps_per_s": 1.0})())
+            with open(out) as f:  # what a run stopped here would leave
+                partial = json.load(f)
+            assert partial["complete"] is False and partial["updates_done"] == u
+        return type("Result", (), {"updates": 30})()
+
+    out = str(tmp_path / "soak.json")
+    monkeypatch.setattr(driver, "train", fake_train)
+    r = soak.soak("quick", 4, 30, 10, 0, out=out, impl=None)
+    assert r["complete"] is True and r["updates_done"] == 30 and len(r["samples"]) == 3

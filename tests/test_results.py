@@ -68,6 +68,21 @@ def test_write_result_puts_provenance_first_and_writes_nan_as_null(tmp_path):
     assert saved["date"].endswith("+00:00") and saved["versions"]["python"]
 
 
+def test_result_text_gives_float32_curves_back_exactly_and_keeps_float64_digits():
+    import numpy as np
+
+    curve = np.float32([0.1, 0.8833569, -1.0118, 3e-8, 12345.678]).astype(float).tolist()
+    x = {"curve": curve, "wall_s": np.float64(341.994605288), "third": 1 / 3, "n": [1, 2], "rows": [{"a": 1.5}]}
+    text = provenance.dumps(x)
+    back = json.loads(text)
+    assert np.array_equal(np.float32(back["curve"]), np.float32(curve))  # the same float32 values
+    assert '"curve": [0.1, 0.8833569, -1.0118, 3e-08, 12345.678]' in text  # their shortest digits
+    assert back["wall_s"] == 341.994605288 and back["third"] == 1 / 3  # float64 keeps every digit
+    assert back["n"] == [1, 2] and back["rows"] == [{"a": 1.5}]
+    with pytest.raises(ValueError, match="not valid JSON"):
+        provenance.dumps({"x": [float("nan")]})
+
+
 def test_write_result_refuses_a_result_without_provenance_and_writes_nothing(tmp_path):
     path = tmp_path / "bad.json"
     with pytest.raises(ValueError, match="no 'commit' key"):

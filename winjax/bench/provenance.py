@@ -173,6 +173,47 @@ def plain(x):
     return str(x)
 
 
+def _number(v: float) -> str:
+    """A float's JSON text. Learning curves are float32 measurements stored as float64; such a value is
+    written with the fewest digits that give back the same float32 (``0.8833569``, not
+    ``0.8833569288253784``), which keeps long curves at a third of their size. Other floats keep every
+    digit."""
+    import numpy as np
+
+    v = float(v)  # np.float64 is a float whose repr is not JSON
+    text = repr(v)
+    if len(text) > 10 and math.isfinite(v):
+        f32 = np.float32(v)
+        if float(f32) == v:
+            return str(f32)
+    return text
+
+
+def _dumps(x, depth: int) -> str:
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            raise ValueError(f"not valid JSON: {x}")
+        return _number(x)
+    if isinstance(x, dict):
+        if not x:
+            return "{}"
+        pad = "\n" + " " * (depth + 1)
+        items = (f"{json.dumps(str(k))}: {_dumps(v, depth + 1)}" for k, v in x.items())
+        return "{" + pad + ("," + pad).join(items) + "\n" + " " * depth + "}"
+    if isinstance(x, list | tuple):
+        if all(not isinstance(v, dict | list | tuple) for v in x):
+            return "[" + ", ".join(_dumps(v, depth + 1) for v in x) + "]"
+        pad = "\n" + " " * (depth + 1)
+        return "[" + pad + ("," + pad).join(_dumps(v, depth + 1) for v in x) + "\n" + " " * depth + "]"
+    return json.dumps(x, allow_nan=False)
+
+
+def dumps(x) -> str:
+    """``x`` (plain JSON values) as a result file's text: objects one key a line, a list of numbers or
+    strings on one line, float32 values in their shortest form (see ``_number``)."""
+    return _dumps(x, 0)
+
+
 def write_result(path: str, result: dict) -> str:
     """Writes ``result`` (its provenance keys first) to ``path`` whole or not at all; returns ``path``.
 
@@ -182,7 +223,7 @@ def write_result(path: str, result: dict) -> str:
     check(result, path)
     ordered = {k: result[k] for k in PROVENANCE_KEYS}
     ordered.update((k, v) for k, v in result.items() if k not in ordered)
-    text = json.dumps(plain(ordered), indent=1, allow_nan=False)
+    text = dumps(plain(ordered))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = f"{path}.tmp-{os.getpid()}"
     try:

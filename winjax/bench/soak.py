@@ -8,7 +8,7 @@ its eval, and then neither compiles again nor grows. The result says how many co
 the first chunk and how much memory grew from update ``--from-update`` to the end.
 
     python -m winjax.bench.soak --num-envs 64 --updates 2000            # the 2-core CPU figure
-    python -m winjax.bench.soak --preset gpu --num-envs 65536 --updates 1000 --unroll-length 8
+    python -m winjax.bench.soak --preset gpu --impl warp --num-envs 65536 --updates 1000 --unroll-length 8
 """
 
 from __future__ import annotations
@@ -44,9 +44,10 @@ def device_bytes() -> int | None:
 class Sampler:
     """A training callback: one memory and compile sample after each chunk."""
 
-    def __init__(self):
+    def __init__(self, on_sample=None):
         from jax import monitoring
 
+        self.on_sample = on_sample
         self.compiles = 0
         self.samples: list[dict] = []
         self.t0 = time.perf_counter()
@@ -67,6 +68,8 @@ class Sampler:
                 "steps_per_s": info.steps_per_s,
             }
         )
+        if self.on_sample is not None:
+            self.on_sample(self.samples)
 
 
 def growth(samples: list[dict], key: str, from_update: int) -> dict | None:
@@ -93,42 +96,65 @@ def soak(
     eval_every: int,
     from_update: int,
     unroll_length: int | None = None,
+    out: str | None = None,
+    impl: str | None = None,
 ) -> dict:
+    """Runs the soak; with ``out``, the record so far is written there after every chunk (marked
+    ``"complete": false``), so a run stopped early still leaves what it measured."""
     from winjax.env import make_env
     from winjax.ppo.driver import train
     from winjax.ppo.presets import preset as training_preset
 
     p = training_preset(preset).m1()
+    if impl is not None:
+        p = dataclasses.replace(p, env=dataclasses.replace(p.env, mjx_impl=impl))
     ppo = dataclasses.replace(
         p.ppo, num_envs=num_envs, num_updates=updates, unroll_length=unroll_length or p.ppo.unroll_length
     )
     run = dataclasses.replace(
         p.run, eval_every=eval_every, success_threshold=None, budget_minutes=None, budget_updates=updates
     )
+    stamp = provenance.stamp("soak")
+    config = {
+        "preset": preset,
+        "num_envs": num_envs,
+        "updates": updates,
+        "eval_every": eval_every,
+        "from_update": from_update,
+        "env": dataclasses.asdict(p.env),
+        "ppo": dataclasses.asdict(ppo),
+    }
+
+    def record(samples: list[dict], complete: bool) -> dict:
+        s = samples
+        return {
+            **stamp,
+            "config": config,
+            "complete": complete,
+            "updates_done": s[-1]["update"] if s else 0,
+            "compiles_in_first_chunk": s[0]["compiles"] - before if s else 0,
+            "compiles_after_first_chunk": s[-1]["compiles"] - s[0]["compiles"] if s else 0,
+            "host_rss_growth": growth(s, "host_rss_bytes", from_update),
+            "device_bytes_growth": growth(s, "device_bytes", from_update),
+            "samples": s,
+        }
+
+    def partial(samples: list[dict]) -> None:
+        r = record(samples, complete=False)
+        provenance.write_result(out, r)
+        print(
+            f"soak: update {r['updates_done']}/{updates}, {r['compiles_after_first_chunk']} compilations "
+            f"after the first chunk, host {samples[-1]['host_rss_bytes'] / 2**20:.1f} MiB",
+            flush=True,
+        )
+
     env = make_env(p.env)
-    sampler = Sampler()
+    sampler = Sampler(partial if out else None)
     before = sampler.compiles
     result = train(env, ppo, p.hp, run, callbacks=(sampler,), progress=False, tensorboard=False)
-    s = sampler.samples
-    first_chunk = s[0]["compiles"] - before if s else 0
-    return {
-        **provenance.stamp("soak"),
-        "config": {
-            "preset": preset,
-            "num_envs": num_envs,
-            "updates": updates,
-            "eval_every": eval_every,
-            "from_update": from_update,
-            "env": dataclasses.asdict(p.env),
-            "ppo": dataclasses.asdict(ppo),
-        },
-        "updates_done": result.updates,
-        "compiles_in_first_chunk": first_chunk,
-        "compiles_after_first_chunk": s[-1]["compiles"] - s[0]["compiles"] if s else 0,
-        "host_rss_growth": growth(s, "host_rss_bytes", from_update),
-        "device_bytes_growth": growth(s, "device_bytes", from_update),
-        "samples": s,
-    }
+    r = record(sampler.samples, complete=True)
+    r["updates_done"] = result.updates
+    return r
 
 
 def report(r: dict) -> str:
@@ -161,6 +187,9 @@ def main(argv=None) -> int:
         default=None,
         help="env steps per env and update (default: the preset's); fewer make a long soak shorter",
     )
+    p.add_argument(
+        "--impl", choices=("jax", "warp"), default=None, help="MJX's implementation (default: the preset's)"
+    )
     p.add_argument("--eval-every", type=int, default=50, help="updates per chunk (one sample each)")
     p.add_argument("--from-update", type=int, default=100, help="growth is measured from here")
     p.add_argument("--out", default=provenance.default_out("soak.json"))
@@ -169,7 +198,16 @@ def main(argv=None) -> int:
         check(f"--{name.replace('_', '-')}", getattr(args, name), COUNT)
     if args.unroll_length is not None:
         check("--unroll-length", args.unroll_length, COUNT)
-    r = soak(args.preset, args.num_envs, args.updates, args.eval_every, args.from_update, args.unroll_length)
+    r = soak(
+        args.preset,
+        args.num_envs,
+        args.updates,
+        args.eval_every,
+        args.from_update,
+        args.unroll_length,
+        args.out,
+        args.impl,
+    )
     provenance.write_result(args.out, r)
     print(report(r))
     print(f"wrote {args.out}")

@@ -104,7 +104,8 @@ def demo_diagnostics(w: dict) -> dict:
             d["update"].append(r["update"])
             for k in _DEMO_KEYS:
                 d[k].append(r.get(k))
-    return out
+    # A strategy that puts no demo rows in the batch (``reset`` alone) records zeros: nothing to show.
+    return {name: d for name, d in out.items() if any(v for k in _DEMO_KEYS for v in d[k])}
 
 
 def curriculum(w: dict) -> dict:
@@ -165,5 +166,10 @@ def curriculum(w: dict) -> dict:
             for k in ("policy_std", "approx_kl"):
                 vals = [r[k] for r in rs if r.get(k) is not None]
                 d[k].append(float(np.median(vals)) if vals else None)
-        out[name] = d
+        # Shares and fractions of a few hundred episodes or demo steps: six digits say all they can.
+        out[name] = {k: [_digits(v) for v in vs] if isinstance(vs, list) else vs for k, vs in d.items()}
     return out
+
+
+def _digits(v):
+    return float(f"{v:.6g}") if isinstance(v, float) else v
