@@ -1,0 +1,129 @@
+"""Pickups away from the demonstration's: which grasp weld they turn on and whether the window then
+hits the arm.
+
+For each bundled demonstration, ``--envs`` copies start ``--back`` control steps before its pickup and
+replay its actions with Gaussian noise of ``--sigma`` (in action units) until they pick the window up,
+then replay them exactly (``--noisy-carry`` keeps the noise on) for ``--after`` steps. Counted per
+demonstration: the pickups, the weld each turned on against the demonstration's own, how far the arm's
+joints were from the demonstration's at its pickup, and the collisions within ``--after`` steps of the
+pickup (the demonstration's own pickup is checked the same way). It separates what a learner's own
+grasps do to the carry from what its policy does after them.
+
+    python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60     # the 2-core CPU figure
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from winjax.bench import provenance
+from winjax.checks import COUNT, POSITIVE, check
+
+
+def probe(
+    sigma: float, back: int, after: int, envs: int, noisy_carry: bool = False, demos=None, episodes=None
+) -> list[dict]:
+    """One row per demonstration (see the module's docstring): ``episodes`` of ``demos`` (default: all
+    of the bundled set)."""
+    import jax
+    import jax.numpy as jnp
+
+    from winjax.demos.bundled import load_bundled
+    from winjax.demos.replay import replay
+    from winjax.env import EnvConfig, core, make_env
+
+    env = make_env(EnvConfig.paper(backend="c"))
+    demos = load_bundled() if demos is None else demos
+    step = jax.jit(jax.vmap(lambda s, a: core.step(env, s, a)))
+    rows = []
+    episodes = list(range(demos.num_episodes)) if episodes is None else list(episodes)
+    for e, r in zip(episodes, replay(env, demos, episodes), strict=True):
+        if not r.grasped.any():
+            raise ValueError(f"demonstration {e}: never picks the window up")
+        t_pick = int(np.argmax(r.grasped))
+        actions = demos.episode(e)["actions"]
+        t0 = max(t_pick - back, 0)
+        state = jax.tree.map(lambda x: jnp.stack([x] * envs), r.state(env, t0))
+        rng = np.random.default_rng(e)
+        picked_at = np.full(envs, -1)
+        collided_at = np.full(envs, -1)
+        weld = np.full(envs, -1)
+        q_dist = np.full(envs, np.nan)
+        for t in range(t0 + 1, min(t0 + 1 + 2 * back + after, len(actions))):
+            noise = sigma * rng.standard_normal((envs, 7)).astype(np.float32)
+            if not noisy_carry:
+                noise = np.where(np.asarray(state.task.grasped)[:, None], 0.0, noise)
+            state = step(state, jnp.asarray(actions[t] + noise))
+            grasped, collided = np.asarray(state.task.grasped), np.asarray(state.task.collided)
+            new = (picked_at < 0) & grasped
+            picked_at[new] = t
+            weld[new] = np.asarray(state.physics.eq_active)[new].argmax(1)
+            q_dist[new] = np.linalg.norm(np.asarray(state.physics.qpos)[new, :7] - r.qpos[t_pick][:7], axis=1)
+            collided_at[(collided_at < 0) & collided] = t
+            if np.all((picked_at >= 0) & (t - picked_at >= after) | (collided_at >= 0)):
+                break
+        picked = picked_at >= 0
+        soon = picked & (collided_at >= picked_at) & (collided_at - picked_at < after)
+        rows.append(
+            {
+                "demo": e,
+                "pickup_step": t_pick,
+                "demo_steps": len(actions),
+                "demo_weld": int(r.eq_active[t_pick].argmax()),
+                "demo_collides_after_pickup": bool(r.collided[t_pick : t_pick + after].any()),
+                "picked": int(picked.sum()),
+                "same_weld": int((picked & (weld == int(r.eq_active[t_pick].argmax()))).sum()),
+                "collided_before_pickup": int(
+                    ((collided_at >= 0) & (~picked | (collided_at < picked_at))).sum()
+                ),
+                "collided_after_pickup": int(soon.sum()),
+                "steps_to_collision": (collided_at - picked_at)[soon].tolist(),
+                "joint_distance_at_pickup_median": float(np.nanmedian(q_dist)) if picked.any() else None,
+            }
+        )
+    return rows
+
+
+def report(rows: list[dict], after: int) -> str:
+    picked = sum(r["picked"] for r in rows)
+    same = sum(r["same_weld"] for r in rows)
+    soon = sum(r["collided_after_pickup"] for r in rows)
+    lines = [
+        f"demo {r['demo']}: {r['picked']} picked, {r['same_weld']} with its weld, "
+        f"{r['collided_after_pickup']} collided within {after} steps "
+        f"(the demo: {'yes' if r['demo_collides_after_pickup'] else 'no'}), joints "
+        f"{r['joint_distance_at_pickup_median'] or float('nan'):.3f} rad from the demo's"
+        for r in rows
+    ]
+    lines.append(
+        f"all: {picked} pickups, {same} with the demonstration's weld, {soon} collided within {after} steps"
+    )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sigma", type=float, default=0.3, help="action noise before the pickup (action units)")
+    p.add_argument("--back", type=int, default=300, help="control steps before each demo's pickup to start")
+    p.add_argument(
+        "--after", type=int, default=60, help="control steps after a pickup to watch for collisions"
+    )
+    p.add_argument("--envs", type=int, default=16, help="noisy copies per demonstration")
+    p.add_argument("--noisy-carry", action="store_true", help="keep the noise on after the pickup")
+    p.add_argument("--out", default=provenance.default_out("pickups.json"))
+    args = p.parse_args(argv)
+    check("--sigma", args.sigma, POSITIVE)
+    for name in ("back", "after", "envs"):
+        check(f"--{name}", getattr(args, name), COUNT)
+    rows = probe(args.sigma, args.back, args.after, args.envs, args.noisy_carry)
+    config = {k: getattr(args, k) for k in ("sigma", "back", "after", "envs", "noisy_carry")}
+    provenance.write_result(args.out, {**provenance.stamp("pickups"), "config": config, "rows": rows})
+    print(report(rows, args.after))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
