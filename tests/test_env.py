@@ -271,6 +271,21 @@ def test_env_config_names_a_bad_field():
     assert EnvConfig().warp_njmax is None  # winjax's WARP_NJMAX rows, not Warp's 64
 
 
+def test_a_warp_batch_needs_a_sized_contact_buffer():
+    from winjax.env.config import WARP_CONTACTS_PER_ENV, check_warp_sized, warp_sized_for
+
+    warp = EnvConfig(backend="mjx", mjx_impl="warp")
+    sized = warp_sized_for(warp, 4096)
+    assert sized.warp_naconmax == WARP_CONTACTS_PER_ENV * 4096
+    assert warp_sized_for(sized, 8).warp_naconmax == sized.warp_naconmax  # a size already set stays
+    assert warp_sized_for(EnvConfig(backend="c"), 4096).warp_naconmax is None
+    with pytest.raises(ValueError, match=r"train: EnvConfig.warp_naconmax is None for 4096 MJX Warp worlds"):
+        check_warp_sized(warp, 4096)
+    check_warp_sized(sized, 4096)
+    check_warp_sized(warp, 1)  # Warp's default is one world's
+    check_warp_sized(EnvConfig(backend="mjx"), 4096)  # MJX's JAX implementation sizes itself
+
+
 def test_closest_approach_of_the_scripted_plan_and_of_standing_still(c_env):
     from winjax.env import diagnostics
 

@@ -72,7 +72,13 @@ def test_result_text_gives_float32_curves_back_exactly_and_keeps_float64_digits(
     import numpy as np
 
     curve = np.float32([0.1, 0.8833569, -1.0118, 3e-8, 12345.678]).astype(float).tolist()
-    x = {"curve": curve, "wall_s": np.float64(341.994605288), "third": 1 / 3, "n": [1, 2], "rows": [{"a": 1.5}]}
+    x = {
+        "curve": curve,
+        "wall_s": np.float64(341.994605288),
+        "third": 1 / 3,
+        "n": [1, 2],
+        "rows": [{"a": 1.5}],
+    }
     text = provenance.dumps(x)
     back = json.loads(text)
     assert np.array_equal(np.float32(back["curve"]), np.float32(curve))  # the same float32 values

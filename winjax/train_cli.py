@@ -253,13 +253,14 @@ def cmd_train(argv) -> int:
     import jax
 
     from winjax.env import make_env
+    from winjax.env.config import warp_sized_for
     from winjax.ppo.driver import train
     from winjax.ppo.presets import describe
     from winjax.runtime import enable_compilation_cache
 
     enable_compilation_cache(args.compilation_cache)
 
-    env = make_env(p.env)
+    env = make_env(warp_sized_for(p.env, p.run.seeds * max(p.ppo.num_envs, p.run.eval_episodes)))
     demos = None
     if args.demos:
         from winjax.demos.loading import load_demos

@@ -102,6 +102,7 @@ def soak(
     """Runs the soak; with ``out``, the record so far is written there after every chunk (marked
     ``"complete": false``), so a run stopped early still leaves what it measured."""
     from winjax.env import make_env
+    from winjax.env.config import warp_sized_for
     from winjax.ppo.driver import train
     from winjax.ppo.presets import preset as training_preset
 
@@ -148,7 +149,7 @@ def soak(
             flush=True,
         )
 
-    env = make_env(p.env)
+    env = make_env(warp_sized_for(p.env, max(num_envs, run.eval_episodes)))
     sampler = Sampler(partial if out else None)
     before = sampler.compiles
     result = train(env, ppo, p.hp, run, callbacks=(sampler,), progress=False, tensorboard=False)

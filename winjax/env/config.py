@@ -11,6 +11,8 @@ from winjax.scene.config import SceneConfig
 WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")
 
 
+# MJX Warp contacts set aside per world when a batch's buffer is sized (`warp_sized_for`).
+WARP_CONTACTS_PER_ENV = 24
 WARP_NJMAX = 256  # MJX Warp constraint rows per world when EnvConfig.warp_njmax is None
 
 
@@ -139,3 +141,23 @@ FIELD_RULES = {
     "target_yaw_range": NONNEGATIVE,
     "joint_noise": NONNEGATIVE,
 }
+
+
+def warp_sized_for(e: EnvConfig, worlds: int) -> EnvConfig:
+    """``e`` with MJX Warp's contact buffer sized for ``worlds`` worlds stepped in one call (other
+    backends, and a buffer already sized, unchanged)."""
+    if e.backend != "mjx" or e.mjx_impl != "warp" or e.warp_naconmax is not None:
+        return e
+    return dataclasses.replace(e, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
+
+
+def check_warp_sized(e: EnvConfig, worlds: int, where: str = "train") -> None:
+    """Refuses an MJX Warp env whose contact buffer is Warp's one-world default for a batch of
+    ``worlds``: Warp would drop contacts, and the window pass through the arm, with only a printed
+    warning."""
+    if e.backend == "mjx" and e.mjx_impl == "warp" and e.warp_naconmax is None and worlds > 1:
+        raise ValueError(
+            f"{where}: EnvConfig.warp_naconmax is None for {worlds} MJX Warp worlds: Warp's default "
+            f"(48 contacts for all worlds together) drops contacts; build the env from "
+            f"warp_sized_for(config, {worlds}) (winjax.env.config), or set warp_naconmax"
+        )

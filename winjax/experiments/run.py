@@ -21,14 +21,12 @@ import numpy as np
 
 from winjax import peers
 from winjax.bench import provenance
-from winjax.env.config import EnvConfig
+from winjax.env.config import EnvConfig, warp_sized_for
 from winjax.experiments import curves, record, stats
 from winjax.experiments.analysis import PEERS, agent_times, analyse, peer_ratio
 from winjax.experiments.report import report, solo_line
 from winjax.experiments.spec import ConvergencePreset, Setting
 from winjax.ppo.hparams import HParams
-
-WARP_CONTACTS_PER_ENV = 24
 
 
 def warp_sized(p: ConvergencePreset) -> EnvConfig:
@@ -39,14 +37,6 @@ def warp_sized(p: ConvergencePreset) -> EnvConfig:
     """
     worlds = min(p.max_agents, p.agents) * max(p.ppo.num_envs, p.criteria.eval_episodes)
     return warp_sized_for(p.env, worlds)
-
-
-def warp_sized_for(e: EnvConfig, worlds: int) -> EnvConfig:
-    """``e`` with MJX Warp's contact buffer sized for ``worlds`` worlds stepped in one call (other
-    backends, and a buffer already sized, unchanged)."""
-    if e.backend != "mjx" or e.mjx_impl != "warp" or e.warp_naconmax is not None:
-        return e
-    return dataclasses.replace(e, warp_naconmax=WARP_CONTACTS_PER_ENV * worlds)
 
 
 def warm_up(env) -> float:

@@ -31,6 +31,7 @@ import numpy as np
 
 from winjax import interrupts
 from winjax.checks import COUNT, check
+from winjax.env.config import EnvConfig, check_warp_sized
 from winjax.ppo import checkpoint as ckpt
 from winjax.ppo import records
 from winjax.ppo.callbacks import (
@@ -247,6 +248,8 @@ def train(
     budget_s = run.budget_seconds
     hp = seed_hparams(hparams, run.seeds)
     n_seeds = int(np.shape(hp.policy_lr)[0])
+    if isinstance(getattr(env, "config", None), EnvConfig):
+        check_warp_sized(env.config, n_seeds * max(config.num_envs, eval_episodes))
     if demos is not None:
         _check_demo_index(hp, demos)
 
