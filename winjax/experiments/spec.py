@@ -380,6 +380,10 @@ _VARIANTS = (
     # the installation's reward. On a CPU run of demo 0 the frontier passed the lift, where it stalled
     # at 0.99, by update 60.
     ("paced-all-slow-g997", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("gamma", 0.997))),
+    # Three tenths of the demo's remaining steps instead of one. With demo rows the agent approaches the
+    # window at about the person's pace: from 89 % back on demo 0, 850 of the 881 steps that 0.1 gives
+    # go to the approach, while the carry after the pickup took about 800 from the later frontiers.
+    ("paced-all-slow-long", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("reset_pace", 0.3))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
