@@ -115,6 +115,7 @@ def soak(
     run = dataclasses.replace(
         p.run, eval_every=eval_every, success_threshold=None, budget_minutes=None, budget_updates=updates
     )
+    env_config = warp_sized_for(p.env, max(num_envs, run.eval_episodes))
     stamp = provenance.stamp("soak")
     config = {
         "preset": preset,
@@ -122,7 +123,7 @@ def soak(
         "updates": updates,
         "eval_every": eval_every,
         "from_update": from_update,
-        "env": dataclasses.asdict(p.env),
+        "env": dataclasses.asdict(env_config),
         "ppo": dataclasses.asdict(ppo),
     }
 
@@ -149,7 +150,7 @@ def soak(
             flush=True,
         )
 
-    env = make_env(warp_sized_for(p.env, max(num_envs, run.eval_episodes)))
+    env = make_env(env_config)
     sampler = Sampler(partial if out else None)
     before = sampler.compiles
     result = train(env, ppo, p.hp, run, callbacks=(sampler,), progress=False, tensorboard=False)
