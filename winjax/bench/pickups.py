@@ -43,6 +43,7 @@ def probe(
         if not r.grasped.any():
             raise ValueError(f"demonstration {e}: never picks the window up")
         t_pick = int(np.argmax(r.grasped))
+        demo_weld = int(r.eq_active[t_pick].argmax())
         actions = demos.episode(e)["actions"]
         t0 = max(t_pick - back, 0)
         state = jax.tree.map(lambda x: jnp.stack([x] * envs), r.state(env, t0))
@@ -71,10 +72,10 @@ def probe(
                 "demo": e,
                 "pickup_step": t_pick,
                 "demo_steps": len(actions),
-                "demo_weld": int(r.eq_active[t_pick].argmax()),
+                "demo_weld": demo_weld,
                 "demo_collides_after_pickup": bool(r.collided[t_pick : t_pick + after].any()),
                 "picked": int(picked.sum()),
-                "same_weld": int((picked & (weld == int(r.eq_active[t_pick].argmax()))).sum()),
+                "same_weld": int((picked & (weld == demo_weld)).sum()),
                 "collided_before_pickup": int(
                     ((collided_at >= 0) & (~picked | (collided_at < picked_at))).sum()
                 ),

@@ -182,7 +182,7 @@ def _number(v: float) -> str:
 
     v = float(v)  # np.float64 is a float whose repr is not JSON
     text = repr(v)
-    if len(text) > 10 and math.isfinite(v):
+    if len(text) > 10:  # _dumps refused non-finite values already
         f32 = np.float32(v)
         if float(f32) == v:
             return str(f32)

@@ -155,7 +155,7 @@ def check_warp_sized(e: EnvConfig, worlds: int, where: str = "train") -> None:
     """Refuses an MJX Warp env whose contact buffer is Warp's one-world default for a batch of
     ``worlds``: Warp would drop contacts, and the window pass through the arm, with only a printed
     warning."""
-    if e.backend == "mjx" and e.mjx_impl == "warp" and e.warp_naconmax is None and worlds > 1:
+    if worlds > 1 and warp_sized_for(e, worlds) != e:
         raise ValueError(
             f"{where}: EnvConfig.warp_naconmax is None for {worlds} MJX Warp worlds: Warp's default "
             f"(48 contacts for all worlds together) drops contacts; build the env from "
