@@ -47,6 +47,9 @@ h100() {
   # The paper's task: its protocol, and the reset curriculum without and with demo rows (--out as recorded)
   python -m winjax.cli bench convergence --preset paper-task --budget-minutes 9 --out /root/out/papertask --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 3 --n-values 500 --strategies reset@paced-all-slow,reset@paced-all-slow-wide,recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-g997 --budget-minutes 6.5 --out /root/out/strategies --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 3 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-long --budget-minutes 6.5 --out /root/out/pace --no-progress
+  # A long run: compilations and memory over 1,000 updates of 65,536 envs
+  python -m winjax.bench.soak --preset gpu --impl warp --num-envs 65536 --updates 1000 --unroll-length 8 --eval-every 100 --out /root/out/soak/soak_gpu.json
   python benchmarks/convergence.py --preset shaped-strategies --budget-minutes 5 --no-peers --no-solo --out runs/strategies_shaped_h100
   python benchmarks/convergence.py --preset shaped-n-sweep --budget-minutes 6 --no-solo --no-peers --out runs/full_shaped_h100
   python benchmarks/convergence.py --preset shaped-protocol --solo-only --seed 0 --out runs/solo_shaped_h100
