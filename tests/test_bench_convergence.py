@@ -385,3 +385,35 @@ def test_paper_task_cpu_records_the_curriculum(paper_task):
     assert os.path.getsize(os.path.join(out, "convergence_paper-task-cpu_curriculum.png")) > 10_000
     text = report(p, r)
     assert "reverse-then-forward curriculum" in text and "M2 d1 N4 reset" in text
+
+
+def test_curves_end_where_a_clock_stopped_group_stopped():
+    """A group stopped by the clock has no points past its last eval (no plateau drawn over updates
+    that never ran); one stopped at the threshold carries its last eval to the budget."""
+    from types import SimpleNamespace
+
+    from winjax.experiments import curves
+
+    p = SimpleNamespace(
+        budget_updates=100, criteria=SimpleNamespace(eval_every=10), ppo=SimpleNamespace(env_steps_per_update=5)
+    )
+    a, b = SimpleNamespace(name="M1"), SimpleNamespace(name="M2")
+
+    def group(agents, updates, stop):
+        y = np.arange(1, len(updates) + 1, dtype=float)[None].repeat(len(agents), 0)
+        return {
+            "agents": agents,
+            "stop_reason": stop,
+            "curves": {"update": np.asarray(updates), "success_rate": y / 10, "task_return": y},
+        }
+
+    w = {"settings": [a, b], "agents": [(a, 0), (b, 0)], "groups": [group([0], [10, 20, 30, 40], "budget")]}
+    w["groups"].append(group([1], [10, 20], "threshold"))
+    c = curves.setting_curves(w, p)
+    assert c["updates"] == [10, 20, 30, 40] and c["env_steps"] == [50, 100, 150, 200]
+    assert c["settings"]["M1"]["task_return"]["mean"] == [1.0, 2.0, 3.0, 4.0]
+    assert c["settings"]["M2"]["task_return"]["mean"] == [1.0, 2.0, 2.0, 2.0]  # carried forward
+    # Every group at the threshold: the curves run to the budget.
+    w["groups"][0]["stop_reason"] = "threshold"
+    c = curves.setting_curves(w, p)
+    assert c["updates"][-1] == 100 and c["settings"]["M1"]["task_return"]["mean"][-1] == 4.0

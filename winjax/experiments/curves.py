@@ -44,23 +44,36 @@ def m1_wall_curve(w: dict, steps_per_update: int) -> dict | None:
 def setting_curves(w: dict, p: ConvergencePreset) -> dict:
     """Per setting: mean success rate and task return over seeds with 95 % bands, against env steps.
 
-    Groups stop at the threshold; their last eval is carried forward to the budget so every seed
-    contributes at every point.
+    A group that stopped at the threshold has its last eval carried forward to the budget, so every
+    seed contributes at every point. A group stopped by the clock (or interrupted) has no points after
+    its last eval, and the curves end where the last such group's evals do: updates that never ran are
+    not drawn as a plateau.
     """
     n_points = p.budget_updates // p.criteria.eval_every
     grid = (np.arange(1, n_points + 1) * p.criteria.eval_every).astype(int)
     per_agent = {}
+    lasts, clock_stopped = [], False
     for g in w["groups"]:
-        upd = g["curves"]["update"]
+        upd = np.asarray(g["curves"]["update"])
+        carried = g.get("stop_reason") == "threshold"
+        last = int(upd[-1]) if len(upd) else 0
+        lasts.append(last)
+        clock_stopped |= not carried
+        ran = carried | (grid <= last)
         for row, agent in enumerate(g["agents"]):
             vals = {}
             for key in ("success_rate", "task_return"):
                 y = g["curves"][key][row]
                 idx = np.searchsorted(upd, grid, side="right") - 1
                 vals[key] = (
-                    np.where(idx >= 0, y[np.clip(idx, 0, len(y) - 1)], np.nan) if len(y) else grid * np.nan
+                    np.where((idx >= 0) & ran, y[np.clip(idx, 0, len(y) - 1)], np.nan)
+                    if len(y)
+                    else grid * np.nan
                 )
             per_agent[agent] = vals
+    keep = grid <= (max(lasts) if clock_stopped else grid[-1])
+    grid = grid[keep]
+    per_agent = {a: {k: v[keep] for k, v in vals.items()} for a, vals in per_agent.items()}
     out = {
         "updates": grid.tolist(),
         "env_steps": (grid * p.ppo.env_steps_per_update).tolist(),
