@@ -395,7 +395,9 @@ def test_curves_end_where_a_clock_stopped_group_stopped():
     from winjax.experiments import curves
 
     p = SimpleNamespace(
-        budget_updates=100, criteria=SimpleNamespace(eval_every=10), ppo=SimpleNamespace(env_steps_per_update=5)
+        budget_updates=100,
+        criteria=SimpleNamespace(eval_every=10),
+        ppo=SimpleNamespace(env_steps_per_update=5),
     )
     a, b = SimpleNamespace(name="M1"), SimpleNamespace(name="M2")
 
