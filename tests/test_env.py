@@ -286,6 +286,14 @@ def test_a_warp_batch_needs_a_sized_contact_buffer():
     check_warp_sized(EnvConfig(backend="mjx"), 4096)  # MJX's JAX implementation sizes itself
 
 
+def test_the_worlds_a_run_steps_are_its_seeds_batch_or_evals_whichever_is_larger():
+    from winjax.ppo.run_config import RunConfig
+
+    run = RunConfig(seeds=3, eval_episodes=16)
+    assert run.worlds(128) == 3 * 128 and run.worlds(4) == 3 * 16
+    assert run.worlds(128, seeds=5) == 5 * 128  # stacked hyperparameters count their own seeds
+
+
 def test_closest_approach_of_the_scripted_plan_and_of_standing_still(c_env):
     from winjax.env import diagnostics
 

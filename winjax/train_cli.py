@@ -260,7 +260,7 @@ def cmd_train(argv) -> int:
 
     enable_compilation_cache(args.compilation_cache)
 
-    env = make_env(warp_sized_for(p.env, p.run.seeds * max(p.ppo.num_envs, p.run.eval_episodes)))
+    env = make_env(warp_sized_for(p.env, p.run.worlds(p.ppo.num_envs)))
     demos = None
     if args.demos:
         from winjax.demos.loading import load_demos

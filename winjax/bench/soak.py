@@ -115,7 +115,7 @@ def soak(
     run = dataclasses.replace(
         p.run, eval_every=eval_every, success_threshold=None, budget_minutes=None, budget_updates=updates
     )
-    env_config = warp_sized_for(p.env, max(num_envs, run.eval_episodes))
+    env_config = warp_sized_for(p.env, run.worlds(num_envs))
     stamp = provenance.stamp("soak")
     config = {
         "preset": preset,

@@ -249,7 +249,7 @@ def train(
     hp = seed_hparams(hparams, run.seeds)
     n_seeds = int(np.shape(hp.policy_lr)[0])
     if isinstance(getattr(env, "config", None), EnvConfig):
-        check_warp_sized(env.config, n_seeds * max(config.num_envs, eval_episodes))
+        check_warp_sized(env.config, run.worlds(config.num_envs, n_seeds))
     if demos is not None:
         _check_demo_index(hp, demos)
 

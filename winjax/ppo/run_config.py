@@ -67,6 +67,12 @@ class RunConfig:
             most = min(most, math.ceil(self.budget_env_steps / env_steps_per_update))
         return most
 
+    def worlds(self, num_envs: int, seeds: int | None = None) -> int:
+        """The worlds one program steps at once: every seed's training batch of ``num_envs`` or its
+        ``eval_episodes``, whichever is larger (``seeds``: the stacked hyperparameters' count, where it
+        is not ``self.seeds``). What MJX Warp's buffers are sized for."""
+        return (self.seeds if seeds is None else seeds) * max(num_envs, self.eval_episodes)
+
     @property
     def budget_seconds(self) -> float | None:
         return None if self.budget_minutes is None else 60.0 * self.budget_minutes
