@@ -7,7 +7,9 @@ then replay them exactly (``--noisy-carry`` keeps the noise on) for ``--after`` 
 demonstration: the pickups, the weld each turned on against the demonstration's own, how far the arm's
 joints were from the demonstration's at its pickup, and the collisions within ``--after`` steps of the
 pickup (the demonstration's own pickup is checked the same way). It separates what a learner's own
-grasps do to the carry from what its policy does after them.
+grasps do to the carry from what its policy does after them. ``--weld-solref`` replays them in a scene
+whose grasp weld pulls the window onto the tool face more slowly (MuJoCo's time constant and damping
+ratio), to see how much of it is the weld's snap.
 
     python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60     # the 2-core CPU figure
 """
@@ -23,18 +25,27 @@ from winjax.checks import COUNT, POSITIVE, check
 
 
 def probe(
-    sigma: float, back: int, after: int, envs: int, noisy_carry: bool = False, demos=None, episodes=None
+    sigma: float,
+    back: int,
+    after: int,
+    envs: int,
+    noisy_carry: bool = False,
+    demos=None,
+    episodes=None,
+    weld_solref: tuple[float, float] | None = None,
 ) -> list[dict]:
     """One row per demonstration (see the module's docstring): ``episodes`` of ``demos`` (default: all
-    of the bundled set)."""
+    of the bundled set), in the scene as built or with the grasp weld's ``weld_solref``."""
     import jax
     import jax.numpy as jnp
 
     from winjax.demos.bundled import load_bundled
     from winjax.demos.replay import replay
     from winjax.env import EnvConfig, core, make_env
+    from winjax.scene.config import SceneConfig
 
-    env = make_env(EnvConfig.paper(backend="c"))
+    scene = SceneConfig() if weld_solref is None else SceneConfig(weld_solref=tuple(weld_solref))
+    env = make_env(EnvConfig.paper(backend="c", scene=scene))
     demos = load_bundled() if demos is None else demos
     step = jax.jit(jax.vmap(lambda s, a: core.step(env, s, a)))
     rows = []
@@ -113,13 +124,20 @@ def main(argv=None) -> int:
     )
     p.add_argument("--envs", type=int, default=16, help="noisy copies per demonstration")
     p.add_argument("--noisy-carry", action="store_true", help="keep the noise on after the pickup")
+    p.add_argument(
+        "--weld-solref",
+        type=float,
+        nargs=2,
+        metavar=("TIMECONST", "DAMPRATIO"),
+        help="the grasp weld's solref (default: the scene's, 0.02 1)",
+    )
     p.add_argument("--out", default=provenance.default_out("pickups.json"))
     args = p.parse_args(argv)
     check("--sigma", args.sigma, POSITIVE)
     for name in ("back", "after", "envs"):
         check(f"--{name}", getattr(args, name), COUNT)
-    rows = probe(args.sigma, args.back, args.after, args.envs, args.noisy_carry)
-    config = {k: getattr(args, k) for k in ("sigma", "back", "after", "envs", "noisy_carry")}
+    rows = probe(args.sigma, args.back, args.after, args.envs, args.noisy_carry, weld_solref=args.weld_solref)
+    config = {k: getattr(args, k) for k in ("sigma", "back", "after", "envs", "noisy_carry", "weld_solref")}
     provenance.write_result(args.out, {**provenance.stamp("pickups"), "config": config, "rows": rows})
     print(report(rows, args.after))
     print(f"wrote {args.out}")
