@@ -6,10 +6,11 @@ replay its actions with Gaussian noise of ``--sigma`` (in action units) until th
 then replay them exactly (``--noisy-carry`` keeps the noise on) for ``--after`` steps. Counted per
 demonstration: the pickups, the weld each turned on against the demonstration's own, how far the arm's
 joints were from the demonstration's at its pickup, and the collisions within ``--after`` steps of the
-pickup (the demonstration's own pickup is checked the same way). It separates what a learner's own
-grasps do to the carry from what its policy does after them. ``--weld-solref`` replays them in a scene
-whose grasp weld pulls the window onto the tool face more slowly (MuJoCo's time constant and damping
-ratio), to see how much of it is the weld's snap.
+pickup (the demonstration's own pickup is checked the same way), and the turn the weld gives the
+window at each pickup, for those that then hit the arm and those that did not. It separates what a
+learner's own grasps do to the carry from what its policy does after them. ``--weld-solref`` replays
+them in a scene whose grasp weld pulls the window onto the tool face more slowly (MuJoCo's time
+constant and damping ratio), to see how much of it is the weld's snap.
 
     python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60     # the 2-core CPU figure
 """
@@ -63,6 +64,7 @@ def probe(
         collided_at = np.full(envs, -1)
         weld = np.full(envs, -1)
         q_dist = np.full(envs, np.nan)
+        snap = np.full(envs, np.nan)
         for t in range(t0 + 1, min(t0 + 1 + 2 * back + after, len(actions))):
             noise = sigma * rng.standard_normal((envs, 7)).astype(np.float32)
             if not noisy_carry:
@@ -73,11 +75,13 @@ def probe(
             picked_at[new] = t
             weld[new] = np.asarray(state.physics.eq_active)[new].argmax(1)
             q_dist[new] = np.linalg.norm(np.asarray(state.physics.qpos)[new, :7] - r.qpos[t_pick][:7], axis=1)
+            snap[new] = snap_angle(env, state.physics)[new]
             collided_at[(collided_at < 0) & collided] = t
             if np.all((picked_at >= 0) & (t - picked_at >= after) | (collided_at >= 0)):
                 break
         picked = picked_at >= 0
         soon = picked & (collided_at >= picked_at) & (collided_at - picked_at < after)
+        kept = picked & ~soon
         rows.append(
             {
                 "demo": e,
@@ -93,9 +97,39 @@ def probe(
                 "collided_after_pickup": int(soon.sum()),
                 "steps_to_collision": (collided_at - picked_at)[soon].tolist(),
                 "joint_distance_at_pickup_median": float(np.nanmedian(q_dist)) if picked.any() else None,
+                "demo_snap_deg": float(snap_angle(env, _forward(env, r.qpos[t_pick]))),
+                "snap_deg_collided": np.round(snap[soon], 2).tolist(),
+                "snap_deg_held": np.round(snap[kept], 2).tolist(),
             }
         )
     return rows
+
+
+def snap_angle(env, phys) -> np.ndarray:
+    """The rotation, in degrees, that the grasp weld nearer the window's pose makes the window turn
+    through onto the tool face (what the pickup at ``phys`` sets off; ``phys`` batched or not)."""
+    from winjax.env import geometry
+
+    ids = env.scene.ids
+    sd, qpos = np.asarray(phys.sensordata, np.float32), np.asarray(phys.qpos, np.float32)
+    tool = sd[..., ids.sensor_ee_quat : ids.sensor_ee_quat + 4]
+    window = qpos[..., ids.window_qpos + 3 : ids.window_qpos + 7]
+    rel = np.asarray(geometry.quat_mul(geometry.quat_conj(tool), window))
+    rel = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
+    # The welds' relative orientations are the half turns (0, 1, 0, 0) and (0, 0, 1, 0) (the scene's).
+    dot = np.maximum(np.abs(rel[..., 1]), np.abs(rel[..., 2]))
+    return np.degrees(2 * np.arccos(np.clip(dot, 0.0, 1.0)))
+
+
+def _forward(env, qpos):
+    """The C model's sensors at ``qpos`` (a replay keeps the state arrays, not the sensors)."""
+    import mujoco
+
+    m = env.scene.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    return d
 
 
 def report(rows: list[dict], after: int) -> str:
@@ -112,7 +146,20 @@ def report(rows: list[dict], after: int) -> str:
     lines.append(
         f"all: {picked} pickups, {same} with the demonstration's weld, {soon} collided within {after} steps"
     )
+    hit = [a for r in rows for a in r["snap_deg_collided"]]
+    held = [a for r in rows for a in r["snap_deg_held"]]
+    if hit and held:
+        lines.append(
+            f"the weld's turn at the pickup (median, quartiles): {_quartiles(hit)} deg where the window "
+            f"then hit the arm, {_quartiles(held)} deg where it did not; the demonstrations' "
+            f"{_quartiles([r['demo_snap_deg'] for r in rows])} deg"
+        )
     return "\n".join(lines)
+
+
+def _quartiles(xs) -> str:
+    q = np.quantile(np.asarray(xs, float), [0.25, 0.5, 0.75])
+    return f"{q[1]:.0f} ({q[0]:.0f}-{q[2]:.0f})"
 
 
 def main(argv=None) -> int:
