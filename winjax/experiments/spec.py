@@ -427,7 +427,9 @@ def _paper_task_fidelity() -> ConvergencePreset:
         ppo=dict(num_updates=150),
         criteria=Criteria(eval_every=10, eval_episodes=8, patience=2),
         seeds=5,
-        budget_minutes=6.0,
+        # Each of an epoch's 4,000 control steps waits for the one before: an H200 steps the 55 agents
+        # at 25 K env steps/s, 40 epochs in 5 minutes, so the 150 epochs take about 25.
+        budget_minutes=27.0,
         max_agents=55,
     )
 
