@@ -13,7 +13,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 SCRIPT = os.path.join(HERE, "..", "benchmarks", "scaling.py")
 
 
-@pytest.mark.timeout(120)
+# A hang guard, not a time limit: the run takes about 50 s alone on a 2-core CPU and twice that while
+# the other test worker compiles beside it.
+@pytest.mark.timeout(420)
 def test_tiny_run_on_two_host_devices_writes_rows(tmp_path):
     out = tmp_path / "scaling.json"
     env = dict(os.environ, JAX_PLATFORMS="cpu", TF_CPP_MIN_LOG_LEVEL="2")
@@ -25,7 +27,7 @@ def test_tiny_run_on_two_host_devices_writes_rows(tmp_path):
         env=env,
         capture_output=True,
         text=True,
-        timeout=110,
+        timeout=400,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
