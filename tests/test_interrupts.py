@@ -136,3 +136,25 @@ def test_cli_ctrl_c_from_outside_before_the_first_update_exits_130(tmp_path):
     assert "Traceback" not in stderr and "Traceback" not in stdout, stderr
     assert sum("interrupted" in line for line in stderr.splitlines()) == 1, stderr
     assert not os.path.isdir(os.path.join(out, ckpt.CHECKPOINT_SUBDIR)) or _saved_step(out) is None
+
+
+def test_a_ctrl_c_inside_a_garbage_collector_callback_is_raised_at_the_next_point():
+    """Python prints and drops an exception raised in a gc callback (JAX registers one): a Ctrl-C that
+    lands there is kept and raised at the next point instead of being lost."""
+    import gc
+
+    from winjax import interrupts
+
+    def callback(phase, info):
+        interrupts._abort(signal.SIGINT, sys._getframe())
+
+    gc.callbacks.append(callback)
+    try:
+        gc.collect()
+    finally:
+        gc.callbacks.remove(callback)
+    with pytest.raises(KeyboardInterrupt):
+        interrupts.point("setup")
+    interrupts.point("setup")  # raised once
+    with pytest.raises(KeyboardInterrupt):
+        interrupts._abort(signal.SIGINT, sys._getframe())  # outside a callback: at once

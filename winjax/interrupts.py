@@ -16,6 +16,46 @@ SIGINT_AT_ENV = "WINJAX_SIGINT_AT"
 POINTS = ("startup", "setup", "compile", "train", "eval", "checkpoint")
 
 _reached: dict[str, int] = {}
+# A Ctrl-C that came while Python ran a garbage-collector callback (JAX has one), where a raised
+# KeyboardInterrupt would be printed as "Exception ignored" and lost: the next `point` raises it.
+_pending = False
+
+
+def _in_gc_callback(frame) -> bool:
+    import gc
+
+    codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+    while frame is not None:
+        if frame.f_code in codes:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _abort(signum, frame):
+    """SIGINT outside a training loop: ``KeyboardInterrupt`` now, or at the next `point` where it
+    came inside a garbage-collector callback."""
+    global _pending
+    if _in_gc_callback(frame):
+        _pending = True
+        return
+    raise KeyboardInterrupt
+
+
+def catch_start_up() -> None:
+    """Installs `_abort` for SIGINT (main thread only), so that no Ctrl-C before the training loop's
+    `InterruptFlag` is lost."""
+    global _pending
+    _pending = False
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _abort)
+
+
+def _raise_pending() -> None:
+    global _pending
+    if _pending:
+        _pending = False
+        raise KeyboardInterrupt
 
 
 class InterruptFlag:
@@ -27,7 +67,8 @@ class InterruptFlag:
 
     def _handler(self, signum, frame):
         if self.requested:
-            raise KeyboardInterrupt
+            _abort(signum, frame)
+            return
         self.requested = True
         print(
             "\nwinjax: interrupted: stopping at the next safe point, saving what was trained "
@@ -37,6 +78,7 @@ class InterruptFlag:
         )
 
     def __enter__(self):
+        _raise_pending()
         _reached.clear()
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handler)
@@ -55,6 +97,7 @@ def point(name: str) -> None:
     (counted from the start of the training loop), the process sends itself SIGINT here, as a Ctrl-C
     at that moment would: tests interrupt a run at a chosen point this way without racing its clock.
     """
+    _raise_pending()
     spec = os.environ.get(SIGINT_AT_ENV)
     if not spec:
         return

@@ -229,6 +229,7 @@ def load_demo_set(path: str, env, config, hp):
 def cmd_train(argv) -> int:
     from winjax import interrupts
 
+    interrupts.catch_start_up()
     interrupts.point("startup")
     args, p = parse_train(argv)
     out = args.out or os.path.join("out", f"train-{p.name}")
