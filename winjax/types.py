@@ -21,6 +21,9 @@ class TaskState:
     picked_reward_given: jax.Array  # bool: the +1 pickup reward was paid this episode
     potential: jax.Array  # f32: shaping potential of this state (valid after the first step)
     has_potential: jax.Array  # bool: ``potential`` was computed (a reset has none yet)
+    # f32[7]: with ``EnvConfig.grasp="hold"`` the pose (position, wxyz quaternion) in the tool frame at
+    # which the grasp weld holds the window; None with ``"snap"``, whose welds have fixed poses.
+    grip: jax.Array | None = None
 
 
 @struct.dataclass

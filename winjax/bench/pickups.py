@@ -10,7 +10,8 @@ pickup (the demonstration's own pickup is checked the same way), and the turn th
 window at each pickup, for those that then hit the arm and those that did not. It separates what a
 learner's own grasps do to the carry from what its policy does after them. ``--weld-solref`` replays
 them in a scene whose grasp weld pulls the window onto the tool face more slowly (MuJoCo's time
-constant and damping ratio), to see how much of it is the weld's snap.
+constant and damping ratio), to see how much of it is the weld's snap; ``--grasp hold`` replays them
+with a weld that holds the window where the tool met it (``EnvConfig.grasp``).
 
     python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60     # the 2-core CPU figure
 """
@@ -34,9 +35,11 @@ def probe(
     demos=None,
     episodes=None,
     weld_solref: tuple[float, float] | None = None,
+    grasp: str = "snap",
 ) -> list[dict]:
     """One row per demonstration (see the module's docstring): ``episodes`` of ``demos`` (default: all
-    of the bundled set), in the scene as built or with the grasp weld's ``weld_solref``."""
+    of the bundled set), in the scene as built or with the grasp weld's ``weld_solref``, and the pickup
+    rule ``grasp`` (`EnvConfig.grasp`)."""
     import jax
     import jax.numpy as jnp
 
@@ -46,7 +49,7 @@ def probe(
     from winjax.scene.config import SceneConfig
 
     scene = SceneConfig() if weld_solref is None else SceneConfig(weld_solref=tuple(weld_solref))
-    env = make_env(EnvConfig.paper(backend="c", scene=scene))
+    env = make_env(EnvConfig.paper(backend="c", scene=scene, grasp=grasp))
     demos = load_bundled() if demos is None else demos
     step = jax.jit(jax.vmap(lambda s, a: core.step(env, s, a)))
     rows = []
@@ -178,13 +181,25 @@ def main(argv=None) -> int:
         metavar=("TIMECONST", "DAMPRATIO"),
         help="the grasp weld's solref (default: the scene's, 0.02 1)",
     )
+    p.add_argument(
+        "--grasp", choices=("snap", "hold"), default="snap", help="the pickup rule (EnvConfig.grasp)"
+    )
     p.add_argument("--out", default=provenance.default_out("pickups.json"))
     args = p.parse_args(argv)
     check("--sigma", args.sigma, POSITIVE)
     for name in ("back", "after", "envs"):
         check(f"--{name}", getattr(args, name), COUNT)
-    rows = probe(args.sigma, args.back, args.after, args.envs, args.noisy_carry, weld_solref=args.weld_solref)
-    config = {k: getattr(args, k) for k in ("sigma", "back", "after", "envs", "noisy_carry", "weld_solref")}
+    rows = probe(
+        args.sigma,
+        args.back,
+        args.after,
+        args.envs,
+        args.noisy_carry,
+        weld_solref=args.weld_solref,
+        grasp=args.grasp,
+    )
+    fields = ("sigma", "back", "after", "envs", "noisy_carry", "weld_solref", "grasp")
+    config = {k: getattr(args, k) for k in fields}
     provenance.write_result(args.out, {**provenance.stamp("pickups"), "config": config, "rows": rows})
     print(report(rows, args.after))
     print(f"wrote {args.out}")

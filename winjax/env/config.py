@@ -46,6 +46,12 @@ class EnvConfig:
     action_scale: float = 1.0  # an action of 1 moves a joint at this fraction of its speed limit
 
     pickup_threshold: float = 0.10  # tool face to the window's grasp point [m]
+    # How a pickup holds the window. "snap": a weld pulls it onto the tool face at one of two built-in
+    # poses (window normal along the tool axis), turning it through the tool's angle to that pose.
+    # "hold": a weld keeps it at the pose relative to the tool where the tool met it (up to
+    # pickup_threshold from the tool face), so a pickup moves nothing.
+    # The paper says only that the arm "automatically picks up the window" within a distance.
+    grasp: str = "snap"
     install_pos_tol: float = 0.05  # window centre to target centre [m]
     install_rot_tol: float = math.radians(15.0)  # window to target, up to the panel's symmetry [rad]
     collision_margin: float = 0.0  # arm-window distance that counts as touching [m]
@@ -85,6 +91,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.backend must be 'auto', 'mjx' or 'c', got {self.backend!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"EnvConfig.mjx_impl must be 'jax' or 'warp', got {self.mjx_impl!r}")
+        if self.grasp not in ("snap", "hold"):
+            raise ValueError(f"EnvConfig.grasp must be 'snap' or 'hold', got {self.grasp!r}")
         if self.observation not in ("paper", "rich"):
             raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
         if not isinstance(self.scene, SceneConfig):

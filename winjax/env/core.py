@@ -44,7 +44,9 @@ class _Constants:
     base_center: np.ndarray  # [3]
     chain_pos: np.ndarray  # [8, 3] link1..7 and the tool: body position in its parent
     chain_rot: np.ndarray  # [8, 3, 3] ... and orientation; joints turn about each link's z
+    chain_quat: np.ndarray  # [8, 4] ... the same orientations as quaternions
     ee_offset: np.ndarray  # [3] the tool-face site in the tool frame
+    eq_data: np.ndarray  # [neq, mjNEQDATA] the model's equality data (the grasp welds' poses)
 
 
 def _quat_to_mat(q) -> np.ndarray:
@@ -77,7 +79,9 @@ def _constants(scene: Scene, cfg: EnvConfig) -> _Constants:
         base_center=np.array(BASE_CENTRE),
         chain_pos=np.array(m.body_pos[chain]),
         chain_rot=np.array([_quat_to_mat(m.body_quat[b]) for b in chain]),
+        chain_quat=np.array(m.body_quat[chain]),
         ee_offset=np.array(m.site_pos[scene.ids.ee_site]),
+        eq_data=np.array(m.eq_data),
     )
 
 
@@ -145,7 +149,7 @@ def _f32(x) -> jax.Array:
     return jnp.asarray(x, jnp.float32)
 
 
-def _task0() -> TaskState:
+def _task0(env: Env) -> TaskState:
     false = jnp.zeros((), bool)
     return TaskState(
         grasped=false,
@@ -154,7 +158,40 @@ def _task0() -> TaskState:
         picked_reward_given=false,
         potential=jnp.zeros((), jnp.float32),
         has_potential=false,
+        grip=_grip0(env),
     )
+
+
+def _grip0(env: Env) -> jax.Array | None:
+    """The first grasp weld's pose of the window in the tool frame as built (``grasp="hold"``), or
+    None: with ``grasp="snap"`` the welds keep the model's poses and the task state has no grip."""
+    if env.config.grasp != "hold":
+        return None
+    return _f32(env.consts.eq_data[env.scene.ids.weld_eqs[0], 3:10])
+
+
+def grip_pose(env: Env, phys) -> jax.Array:
+    """f32[7]: the window's pose in the tool's body frame (position, then wxyz quaternion) at ``phys``:
+    where a ``grasp="hold"`` pickup welds it, so that the window stays where the tool met it.
+
+    Pulling only its grasp point onto the tool face at that orientation lifts the window into the arm
+    as often as the snap does (35 and 37 of the same 268 noisy pickups within a second,
+    ``winjax.bench.pickups``)."""
+    ids, c = env.scene.ids, env.consts
+    q = phys.qpos[jnp.array(ids.arm_qpos)]
+    pos, rot = _tool_frame(env, q)
+    quat = jnp.array([1.0, 0.0, 0.0, 0.0], q.dtype)
+    for i in range(len(c.chain_quat)):
+        quat = geometry.quat_mul(quat, jnp.asarray(c.chain_quat[i], q.dtype))
+        if i < len(q):
+            turn = jnp.stack(
+                [jnp.cos(q[i] / 2), jnp.zeros_like(q[i]), jnp.zeros_like(q[i]), jnp.sin(q[i] / 2)]
+            )
+            quat = geometry.quat_mul(quat, turn)
+    wquat = phys.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
+    wpos = phys.qpos[ids.window_qpos : ids.window_qpos + 3]
+    rel_quat = geometry.quat_mul(geometry.quat_conj(quat), wquat / jnp.linalg.norm(wquat))
+    return _f32(jnp.concatenate([rot.T @ (wpos - pos), rel_quat]))
 
 
 def observe(env: Env, phys) -> jax.Array:
@@ -181,6 +218,12 @@ def tool_position(env: Env, q: jax.Array) -> jax.Array:
     """
     # Rotation matrices, not quaternions: a chain of quaternion products is pathologically slow on
     # XLA:CPU without --xla_cpu_use_fusion_emitters=false (6 ms against 0.2 ms for 64 envs).
+    pos, rot = _tool_frame(env, q)
+    return pos + rot @ jnp.asarray(env.consts.ee_offset, q.dtype)
+
+
+def _tool_frame(env: Env, q: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The tool body's world position [3] and rotation matrix [3, 3] at joint angles ``q``."""
     c = env.consts
     pos, rot = jnp.zeros(3, q.dtype), jnp.eye(3, dtype=q.dtype)
     for i in range(len(c.chain_pos)):
@@ -191,7 +234,7 @@ def tool_position(env: Env, q: jax.Array) -> jax.Array:
             rot = jnp.stack(
                 [cos * rot[:, 0] + sin * rot[:, 1], cos * rot[:, 1] - sin * rot[:, 0], rot[:, 2]], 1
             )
-    return pos + rot @ jnp.asarray(c.ee_offset, q.dtype)
+    return pos, rot
 
 
 def _grasp_point(env: Env, phys) -> jax.Array:
@@ -285,7 +328,7 @@ def state_at(env: Env, start: StartState, key: jax.Array, grasped=False) -> EnvS
         truncated=false,
         terminal_obs=obs,
         step=jnp.zeros((), jnp.int32),
-        task=_task0().replace(grasped=held, picked_reward_given=held),
+        task=_task0(env).replace(grasped=held, picked_reward_given=held),
         key=key,
         nonfinite=jnp.zeros((), jnp.int32),
     )
@@ -318,7 +361,11 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
     ctrl = control_target(env, phys, action)
     grasped = state.task.grasped
     with jax.named_scope("env/physics"):
-        new = env.physics.step(phys, ctrl, phys.eq_active)
+        if cfg.grasp == "hold":
+            eq_data = _f32(env.consts.eq_data).at[ids.weld_eqs[0], 3:10].set(state.task.grip)
+            new = env.physics.step(phys, ctrl, phys.eq_active, eq_data)
+        else:
+            new = env.physics.step(phys, ctrl, phys.eq_active)
 
     with jax.named_scope("env/task"):
         ee = new.sensordata[ids.sensor_ee_pos : ids.sensor_ee_pos + 3]
@@ -342,13 +389,20 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
         steps = state.step + 1
         truncated = (steps >= cfg.max_steps) & ~terminated
 
-    # The nearer weld switches on for the next control step; the window's weight loads the arm then.
-    tool_quat = new.sensordata[ids.sensor_ee_quat : ids.sensor_ee_quat + 4]
-    wquat = new.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
-    rel = geometry.quat_mul(geometry.quat_conj(tool_quat), wquat)
-    along = jnp.abs(rel[1]) >= jnp.abs(rel[2])  # |<rel, (0,1,0,0)>| vs |<rel, (0,0,1,0)>|
+    # A weld switches on for the next control step; the window's weight loads the arm then. "snap":
+    # the one of the two built-in poses nearer the window's; "hold": the first, at the window's pose.
     weld = jnp.array(ids.weld_eqs)
-    eq = new.eq_active.at[weld].set(new.eq_active[weld] | (picked & jnp.stack([along, ~along])))
+    grip = state.task.grip
+    if cfg.grasp == "hold":
+        grip = jnp.where(picked, grip_pose(env, new), grip)
+        which = jnp.arange(len(ids.weld_eqs)) == 0
+    else:
+        tool_quat = new.sensordata[ids.sensor_ee_quat : ids.sensor_ee_quat + 4]
+        wquat = new.qpos[ids.window_qpos + 3 : ids.window_qpos + 7]
+        rel = geometry.quat_mul(geometry.quat_conj(tool_quat), wquat)
+        along = jnp.abs(rel[1]) >= jnp.abs(rel[2])  # |<rel, (0,1,0,0)>| vs |<rel, (0,0,1,0)>|
+        which = jnp.stack([along, ~along])
+    eq = new.eq_active.at[weld].set(new.eq_active[weld] | (picked & which))
     new = new.replace(eq_active=eq)
     obs = observe(env, new)
     # A non-finite state never reaches the learner: the episode is cut (truncated) at the last finite
@@ -364,6 +418,7 @@ def step(env: Env, state: EnvState, action: jax.Array) -> EnvState:
         picked_reward_given=state.task.picked_reward_given | picked,
         potential=jnp.where(finite, potential, 0.0).astype(jnp.float32),
         has_potential=finite,
+        grip=grip,
     )
     return EnvState(
         physics=new,
@@ -410,5 +465,5 @@ def restart_where(env: Env, state: EnvState, start, mask: jax.Array) -> EnvState
         physics=physics,
         obs=pick(observe(env, physics), state.obs),
         step=pick(jnp.zeros_like(state.step), state.step),
-        task=jax.tree.map(pick, _task0(), state.task),
+        task=jax.tree.map(pick, _task0(env), state.task),
     )

@@ -20,8 +20,14 @@ class Physics(Protocol):
         """
         ...
 
-    def step(self, state: Any, ctrl: jax.Array, eq_active: jax.Array) -> Any:
-        """Applies ``ctrl``/``eq_active`` and advances ``substeps`` physics steps."""
+    def step(
+        self, state: Any, ctrl: jax.Array, eq_active: jax.Array, eq_data: jax.Array | None = None
+    ) -> Any:
+        """Applies ``ctrl``/``eq_active`` and advances ``substeps`` physics steps.
+
+        ``eq_data`` [neq, mjNEQDATA], if given, replaces the model's equality data for this env's
+        step (a grasp weld's pose); batched under vmap, each env steps with its own.
+        """
         ...
 
 

@@ -9,6 +9,7 @@ the results written into XLA's output buffers, no copies on either side) where t
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import os
@@ -60,30 +61,32 @@ class _Host:
         self.pool = rollout.Rollout(nthread=nthread) if nthread > 1 else None
         self.lock = threading.Lock()
         self._out: tuple[np.ndarray, np.ndarray] | None = None
+        self._copies: list[mujoco.MjModel] = []
         nstate = mujoco.mj_stateSize(mj_model, _STATE_SPEC)
         if nstate != 1 + mj_model.nq + mj_model.nv:
             raise NotImplementedError(
                 f"C backend expects a full physics state of time, qpos, qvel; model has {nstate} entries"
             )
 
-    def __call__(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+    def __call__(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat, eq_data=None):
         """``pure_callback``'s form: returns new (time, qpos, qvel, sensordata) arrays."""
         time, qpos = np.asarray(time), np.asarray(qpos)
         batch = qpos.shape[:-1]
         # XLA:CPU may run two callbacks of one program at once (independent ops run concurrently); the
         # rollout pool and the MjData are not reentrant, and sharing them unguarded was seen to hang.
         with self.lock:
-            parts = self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
+            parts = self._rollout(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat, eq_data)
             dtypes = (time.dtype, qpos.dtype, qpos.dtype, qpos.dtype)
             return tuple(
                 np.reshape(v, batch + v.shape[1:]).astype(d) for v, d in zip(parts, dtypes, strict=True)
             )
 
-    def into(self, ctx, out, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+    def into(self, ctx, out, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat, eq_data=None):
         """``buffer_callback``'s form: reads XLA's input buffers in place and writes the results into
         its output buffers ``out`` = (time, qpos, qvel, sensordata)."""
         del ctx
         args = [np.asarray(a) for a in (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)]
+        args.append(None if eq_data is None else np.asarray(eq_data))
         with self.lock:
             parts = self._rollout(*args)
             for buffer, value in zip(out, parts, strict=True):
@@ -113,18 +116,24 @@ class _Host:
         ).astype(np.float64)[:, None, :]
         return state, control
 
-    def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat):
+    def _rollout(self, time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat, eq_data=None):
         """f64 views of the batch's final time [n], qpos [n, nq], qvel [n, nv] and sensordata
-        [n, nsensordata], valid until the next call."""
+        [n, nsensordata], valid until the next call. ``eq_data`` [..., neq, mjNEQDATA]: each env's own
+        equality data, set on a model copy per env."""
         m = self.model
         state, control = self.pack(time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)
         n = state.shape[0]
+        models = [m] * n
+        if eq_data is not None:
+            models = self._models(n)
+            for model, data in zip(models, np.reshape(eq_data, (n,) + m.eq_data.shape), strict=True):
+                model.eq_data[:] = data
         if self.pool is not None:
             # Shapes and types are right by construction: skip rollout's Python-side checks and output
             # allocation (about a tenth of a 64-env control step).
             out_state, out_sensor = self._outputs(n)
             self.pool.rollout(
-                [m] * n,
+                models,
                 self.datas,
                 state,
                 np.repeat(control, self.substeps, axis=1),
@@ -136,10 +145,16 @@ class _Host:
             )
         else:
             out_state, out_sensor = rollout.rollout(
-                m, self.datas[0], state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
+                models, self.datas[0], state, control, control_spec=_CONTROL_SPEC, nstep=self.substeps
             )
         last = out_state[:, -1]
         return last[:, 0], last[:, 1 : 1 + m.nq], last[:, 1 + m.nq :], out_sensor[:, -1]
+
+    def _models(self, n: int) -> list[mujoco.MjModel]:
+        # One copy per env, kept across calls: a host call only rewrites their eq_data.
+        if len(self._copies) < n:
+            self._copies += [copy.deepcopy(self.model) for _ in range(n - len(self._copies))]
+        return self._copies[:n]
 
     def _outputs(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         # Reused across calls of one batch size: the results are copied out before the call returns.
@@ -195,7 +210,9 @@ class CPhysics:
             sensordata=jnp.zeros((self.mj_model.nsensordata,), f),
         )
 
-    def step(self, state: CState, ctrl: jax.Array, eq_active: jax.Array) -> CState:
+    def step(
+        self, state: CState, ctrl: jax.Array, eq_active: jax.Array, eq_data: jax.Array | None = None
+    ) -> CState:
         ctrl = ctrl.astype(state.ctrl.dtype)
         eq_active = eq_active.astype(bool)
         shapes = (
@@ -205,6 +222,8 @@ class CPhysics:
             jax.ShapeDtypeStruct(state.sensordata.shape, state.sensordata.dtype),
         )
         args = (state.time, state.qpos, state.qvel, ctrl, eq_active, state.mocap_pos, state.mocap_quat)
+        if eq_data is not None:
+            args = (*args, jnp.asarray(eq_data, state.qpos.dtype))
         with jax.named_scope("physics/c_rollout"):
             if self.callback == "buffer":
                 call = buffer_callback(self.host.into, shapes, vmap_method="broadcast_all")

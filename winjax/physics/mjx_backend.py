@@ -72,13 +72,20 @@ class MjxPhysics:
             time=jnp.zeros_like(self.data0.time),
         )
 
-    def step(self, state: mjx.Data, ctrl: jax.Array, eq_active: jax.Array) -> mjx.Data:
+    def step(
+        self, state: mjx.Data, ctrl: jax.Array, eq_active: jax.Array, eq_data: jax.Array | None = None
+    ) -> mjx.Data:
         state = state.replace(
             ctrl=ctrl.astype(state.ctrl.dtype), eq_active=eq_active.astype(state.eq_active.dtype)
         )
+        model = self.model
+        if eq_data is not None:
+            # A model field batched under vmap: each world steps with its own (MuJoCo Warp batches
+            # eq_data per world too).
+            model = model.replace(eq_data=eq_data.astype(model.eq_data.dtype))
 
         def substep(d, _):
-            return mjx.step(self.model, d), None
+            return mjx.step(model, d), None
 
         with jax.named_scope("physics/mjx_substeps"):
             state, _ = jax.lax.scan(substep, state, None, length=self.substeps)
