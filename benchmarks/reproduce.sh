@@ -26,9 +26,11 @@ cpu() {
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies reset@paced-all-slow,reset@paced-all-slow-g997,recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-g997 --budget-updates 250 --eval-every 125 --budget-minutes 30 --no-peers --no-progress --out runs/curriculum_rows_cpu
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies reset@paced-all-slow,recompute+dapg+reset@paced-all-slow --budget-updates 200 --eval-every 100 --budget-minutes 25 --no-peers --no-progress --out runs/picked_cpu
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-long --budget-updates 250 --eval-every 125 --budget-minutes 25 --no-peers --no-progress --out runs/curriculum_long_pace_cpu
+  python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow,recompute+dapg+reset@paced-all-slow-long --budget-updates 250 --eval-every 125 --budget-minutes 25 --no-peers --no-progress --set env.grasp=hold --out runs/curriculum_hold_cpu
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --out runs/pickups_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --weld-solref 0.1 1 --out runs/pickups_soft_cpu.json
+  python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --grasp hold --out runs/pickups_hold.json
   python -m winjax.bench.recorder_latency --seconds 30 --out runs/recorder_latency_cpu_1.json
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 64 --steps 20 --reps 5 --out runs/env_mjx_jax_cpu.json
