@@ -86,7 +86,8 @@ class _Host:
         its output buffers ``out`` = (time, qpos, qvel, sensordata)."""
         del ctx
         args = [np.asarray(a) for a in (time, qpos, qvel, ctrl, eq_active, mocap_pos, mocap_quat)]
-        args.append(None if eq_data is None else np.asarray(eq_data))
+        if eq_data is not None:
+            args.append(np.asarray(eq_data))
         with self.lock:
             parts = self._rollout(*args)
             for buffer, value in zip(out, parts, strict=True):
