@@ -32,6 +32,8 @@ cpu() {
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --out runs/pickups_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --weld-solref 0.1 1 --out runs/pickups_soft_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --grasp hold --out runs/pickups_hold.json
+  python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 600 --envs 32 --grasp hold --out runs/pickups_carry_hold.json
+  python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 600 --envs 32 --grasp snap --out runs/pickups_carry_snap.json
   python -m winjax.bench.recorder_latency --seconds 30 --out runs/recorder_latency_cpu_1.json
   python benchmarks/env_throughput.py --backend c --batch 1 16 64 256 --out runs/env_c_cpu.json
   python benchmarks/env_throughput.py --backend mjx --impl jax --batch 64 --steps 20 --reps 5 --out runs/env_mjx_jax_cpu.json
