@@ -24,6 +24,7 @@ import numpy as np
 
 from winjax.bench import provenance
 from winjax.checks import COUNT, POSITIVE, check
+from winjax.env.config import GRASPS
 
 
 def probe(
@@ -181,9 +182,7 @@ def main(argv=None) -> int:
         metavar=("TIMECONST", "DAMPRATIO"),
         help="the grasp weld's solref (default: the scene's, 0.02 1)",
     )
-    p.add_argument(
-        "--grasp", choices=("snap", "hold"), default="snap", help="the pickup rule (EnvConfig.grasp)"
-    )
+    p.add_argument("--grasp", choices=GRASPS, default="snap", help="the pickup rule (EnvConfig.grasp)")
     p.add_argument("--out", default=provenance.default_out("pickups.json"))
     args = p.parse_args(argv)
     check("--sigma", args.sigma, POSITIVE)

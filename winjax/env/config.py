@@ -9,6 +9,7 @@ from winjax.checks import FINITE, I32_MAX, NONNEGATIVE, POSITIVE, Rule, check_fi
 from winjax.scene.config import SceneConfig
 
 WARP_GRAPH_MODES = ("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX")
+GRASPS = ("snap", "hold")  # EnvConfig.grasp
 
 
 # MJX Warp contacts set aside per world when a batch's buffer is sized (`warp_sized_for`).
@@ -91,7 +92,7 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.backend must be 'auto', 'mjx' or 'c', got {self.backend!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"EnvConfig.mjx_impl must be 'jax' or 'warp', got {self.mjx_impl!r}")
-        if self.grasp not in ("snap", "hold"):
+        if self.grasp not in GRASPS:
             raise ValueError(f"EnvConfig.grasp must be 'snap' or 'hold', got {self.grasp!r}")
         if self.observation not in ("paper", "rich"):
             raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
