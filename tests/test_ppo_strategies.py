@@ -161,6 +161,19 @@ def test_reset_schedule_and_curriculum():
     fwd1 = advance(fwd0, 0, 0)
     assert (int(fwd0.back), int(fwd0.forward), int(fwd1.forward)) == (6, 0, 1)
     assert int(advance(at_start, 4, 1).forward) == -1
+    # Without a memory a long stall weighs as much as what the policy does now: 0.2 from 20 updates,
+    # then 0.8 from 10, stays below the threshold; with one the old failures fade and it moves.
+    stalled = state.replace(ended=jnp.float32(100.0), successes=jnp.float32(20.0))
+    for h, moves in ((hp, False), (hp.replace(reset_memory=jnp.int32(5)), True)):
+        s = stalled
+        for _ in range(10):
+            s = advance(s, 5, 4, h=h)
+            if int(s.back) > 0:
+                break
+        assert (int(s.back) > 0) is moves
+    # A memory of 1 forgets all but the last update; the counts still add up within it.
+    one = advance(stalled, 4, 2, h=hp.replace(reset_memory=jnp.int32(1)))
+    assert int(one.back) == 3
 
 
 def test_reset_starts_spread_over_the_window():

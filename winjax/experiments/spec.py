@@ -384,6 +384,13 @@ _VARIANTS = (
     # window at about the person's pace: from 89 % back on demo 0, 850 of the 881 steps that 0.1 gives
     # go to the approach, while the carry after the pickup took about 800 from the later frontiers.
     ("paced-all-slow-long", (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("reset_pace", 0.3))),
+    # Judged by the episodes of about the last 20 updates, not by all since the frontier last moved: on
+    # a CPU run of ``paced-all-slow-long`` with the hold grasp the frontier stood 72 % back from update
+    # 60 to 500, its success rising to about 0.5 an update while the rate since it stopped was 0.2.
+    (
+        "paced-all-slow-long-recent",
+        (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("reset_pace", 0.3), ("reset_memory", 20)),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

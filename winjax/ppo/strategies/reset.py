@@ -84,6 +84,14 @@ class ResetHParams:
         Rule(integer=True, low=1, high=I32_MAX),
         "``reset``: updates over which the forward phase widens the starts to the task's own.",
     )
+    memory: jax.Array = hparam(
+        0,
+        I32_SIZE,
+        "``reset``: the frontier is judged by its recent episodes: the counts of those that ended "
+        "there fade by ``1 - 1/reset_memory`` an update, as RFCL judges by the last few (0: every "
+        "episode since the frontier last moved counts alike). At most about ``reset_memory`` updates' "
+        "episodes then count, which must reach ``reset_min_episodes`` for the frontier to move.",
+    )
 
 
 @struct.dataclass
@@ -99,8 +107,9 @@ class ResetState:
         back: i32[]: demo steps back from the demo's last start; the frontier's index is
             ``max(L - 1 - back, 0)`` for a demo of L starts.
         from_demo: bool[B]: env b's current episode started from a demo state.
-        ended: i32[]: demo-started episodes that ended since the frontier last moved.
-        successes: i32[]: those of them that succeeded.
+        ended: f32[]: demo-started episodes that ended since the frontier last moved (each weighted
+            by ``1 - 1/reset_memory`` an update since it ended, with a ``reset_memory``).
+        successes: f32[]: those of them that succeeded, weighted alike.
         forward: i32[]: updates into the forward phase (-1: still moving back).
     """
 
@@ -116,15 +125,15 @@ class ResetState:
         return cls(
             back=zero,
             from_demo=jnp.zeros((num_envs,), bool),
-            ended=zero,
-            successes=zero,
+            ended=jnp.zeros((), jnp.float32),
+            successes=jnp.zeros((), jnp.float32),
             forward=jnp.full((), -1, jnp.int32),
         )
 
     @property
     def frontier_rate(self) -> jax.Array:
         """f32[]: success rate from the frontier since it last moved (0 before any episode ended)."""
-        return self.successes.astype(jnp.float32) / jnp.maximum(self.ended, 1).astype(jnp.float32)
+        return self.successes / jnp.maximum(self.ended, 1.0)
 
 
 @struct.dataclass
@@ -294,11 +303,15 @@ def advance_curriculum(
     ``reset_min_episodes`` have ended there and their success rate is at least ``reset_threshold``,
     the frontier moves ``reset_step`` demo steps back and its counts start again, or, if it already
     stood at the demo's first state (``back >= last``), the forward phase begins. In the forward
-    phase ``forward`` counts updates.
+    phase ``forward`` counts updates. With ``reset_memory`` the earlier counts fade first, so that a
+    frontier that failed for long is judged by what the policy does now.
     """
-    ended = state.ended + stats.ended
-    successes = state.successes + stats.successes
-    rate = successes.astype(jnp.float32) / jnp.maximum(ended, 1).astype(jnp.float32)
+    memory = hp.reset.memory.astype(jnp.float32)
+    # Exactly 1 without a memory: the counts then add up as integers do.
+    fade = jnp.where(memory > 0, 1.0 - 1.0 / jnp.maximum(memory, 1.0), 1.0)
+    ended = state.ended * fade + stats.ended.astype(jnp.float32)
+    successes = state.successes * fade + stats.successes.astype(jnp.float32)
+    rate = successes / jnp.maximum(ended, 1.0)
     reverse = state.forward < 0
     passed = (
         active & reverse & (ended >= jnp.maximum(hp.reset.min_episodes, 1)) & (rate >= hp.reset.threshold)
@@ -310,8 +323,8 @@ def advance_curriculum(
     return ResetState(
         back=state.back + jnp.where(move, hp.reset.step, 0),
         from_demo=from_demo,
-        ended=jnp.where(passed, 0, ended),
-        successes=jnp.where(passed, 0, successes),
+        ended=jnp.where(passed, 0.0, ended),
+        successes=jnp.where(passed, 0.0, successes),
         forward=forward.astype(jnp.int32),
     )
 
