@@ -152,7 +152,8 @@ def test_a_checkpoint_from_before_strategy_state_still_resumes(tmp_path):
         meta = new.restore_meta()
     meta["hparams"] = {k: v for k, v in meta["hparams"].items() if k not in ("reset_pace", "reset_by_motion")}
     rest = {"env_state": carry.env_state, "tracker": carry.tracker, "key": carry.key, "eval": r.eval_keys}
-    learner, rest = ckpt._flat(carry.learner), ckpt._flat(dict(rest, demo_reset=reset))
+    # Nor did they keep the curriculum's held flags (added since; they restore as False).
+    learner, rest = ckpt._flat(carry.learner), ckpt._flat(dict(rest, demo_reset=reset.replace(held=None)))
     with ckpt.CheckpointStore(directory) as store:
         store._manager.save(
             12,

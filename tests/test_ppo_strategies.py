@@ -140,7 +140,9 @@ def test_reset_schedule_and_curriculum():
     def advance(s, ended, successes, active=on, h=hp):
         return D.advance_curriculum(
             s,
-            D.ResetStats(jnp.int32(ended), jnp.int32(ended), jnp.int32(successes), *[jnp.int32(0)] * 3),
+            D.ResetStats.zeros().replace(
+                starts=jnp.int32(ended), ended=jnp.int32(ended), successes=jnp.int32(successes)
+            ),
             h,
             active,
             flags,
@@ -257,10 +259,14 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     start = bank.start_from(
         P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
     )
-    zero = jnp.zeros((), jnp.int32)
-    stats0 = D.ResetStats(*[zero] * 6)
-    carry = (jnp.array([True, True, False]), stats0, jax.random.key(1), jnp.zeros(3, bool))
-    (from_demo, stats, _, held), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
+    carry = (
+        jnp.array([True, True, False]),
+        D.ResetStats.zeros(),
+        jax.random.key(1),
+        jnp.zeros(3, bool),
+        None,
+    )
+    (from_demo, stats, _, held, _), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
     np.testing.assert_array_equal(out.obs[:, 0], [7.0, 1.0, 7.0])
     np.testing.assert_array_equal(out.step, [2, 0, 2])
     np.testing.assert_array_equal(out.reward, nxt.reward)  # the finished episode's step is kept
@@ -273,8 +279,8 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     # With every episode demo-started, env 2's ends in a collision (terminated at a penalty), or, cut
     # at its horizon, in a timeout.
     everyone = (jnp.ones(3, bool), *carry[1:])
-    (_, collided, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
-    (_, cut, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(
+    (_, collided, _, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
+    (_, cut, _, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(
         everyone, nxt.replace(truncated=jnp.array([False, False, True]))
     )
     assert [int(x) for x in (collided.ended, collided.successes, collided.collisions, collided.timeouts)] == [
@@ -288,7 +294,7 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     for a, b in zip(_leaves(same), _leaves(nxt), strict=True):
         np.testing.assert_array_equal(a, b)
     # Starts the frontier is not judged by still start episodes, but those episodes do not count.
-    (judged_from_demo, _, _, _), judged_out = D.reset_hook(
+    (judged_from_demo, _, _, _, _), judged_out = D.reset_hook(
         start, jnp.float32(1.0), jnp.array([True, True, False])
     )(carry, nxt)
     np.testing.assert_array_equal(judged_out.obs[:, 0], [7.0, 1.0, 7.0])
@@ -326,9 +332,10 @@ def test_reset_hook_counts_the_ended_episodes_that_had_picked_up():
     hook = D.reset_hook(state((False,) * 3, (False,) * 3), jnp.float32(0.0))
     carry = (
         jnp.ones(3, bool),
-        D.ResetStats(*[jnp.zeros((), jnp.int32)] * 6),
+        D.ResetStats.zeros(),
         jax.random.key(0),
         jnp.zeros(3, bool),
+        None,
     )
     # Env 0 picks the window up; then envs 0 and 1 time out, and the auto-reset clears their flags.
     carry, _ = hook(carry, state((False,) * 3, (True, False, False)))
@@ -750,3 +757,81 @@ def test_curriculum_frontier_moves_only_past_the_threshold_and_reaches_the_task_
     # And the policy it leaves solves the task from its own start: push right all the way.
     action = ppo.act(out.carry.learner, jnp.linspace(0.0, 0.9, 10)[:, None])
     assert np.all(np.asarray(action) > 0.5)
+
+
+@struct.dataclass
+class _Held:
+    picked_reward_given: jax.Array
+
+
+def _held_states(obs, held, done, step, reward=None):
+    n = len(obs)
+    z = jnp.zeros(n)
+    return P.EnvState(
+        physics=jnp.asarray(obs, jnp.float32),
+        obs=jnp.asarray(obs, jnp.float32)[:, None],
+        reward=z if reward is None else jnp.asarray(reward, jnp.float32),
+        done=jnp.asarray(done, bool),
+        truncated=jnp.zeros(n, bool),
+        terminal_obs=jnp.asarray(obs, jnp.float32)[:, None],
+        step=jnp.asarray(step, jnp.int32),
+        task=_Held(jnp.asarray(held, bool)),
+        key=jax.random.split(jax.random.key(0), n),
+        nonfinite=jnp.zeros(n, jnp.int32),
+    )
+
+
+class _StoredX:
+    """An env whose start form is its state's x, held from the start (the kept pickups' form)."""
+
+    def start_from(self, x, key):
+        one = _held_states(jnp.reshape(x, (1,)), [True], [False], [0])
+        return jax.tree.map(lambda leaf: leaf[0], one.replace(key=key[None]))
+
+
+def test_reset_keeps_the_agents_own_pickups_and_starts_there():
+    """The hook keeps an env's state where its episode picked the window up (not a step that ended an
+    episode, nor a start that began holding it), and `own_starts` starts episodes only at kept ones,
+    with the step they had; those starts do not count towards the frontier."""
+    n = 4
+    slots = D.OwnStarts(
+        start=jnp.zeros(n), step=jnp.zeros(n, jnp.int32), valid=jnp.zeros(n, bool), active=jnp.zeros(n, bool)
+    )
+    frontier = _held_states([9.0] * n, [False] * n, [False] * n, [0] * n)
+    keep = lambda s: s.physics  # noqa: E731  (the start form of these states: their physics)
+    hook = D.reset_hook(frontier, jnp.float32(0.0), None, None, keep)
+    carry = (
+        jnp.zeros(n, bool),
+        D.ResetStats.zeros(),
+        jax.random.key(1),
+        jnp.array([False, False, True, False]),
+        slots,
+    )
+    # env 0 picks up within its episode; env 1 picks up on a step that ends it; env 2 already held;
+    # env 3 does not pick up.
+    nxt = _held_states(
+        [1.0, 2.0, 3.0, 4.0], [True, True, True, False], [False, True, False, False], [7, 8, 9, 10]
+    )
+    (from_demo, stats, _, held, slots), _ = hook(carry, nxt)
+    np.testing.assert_array_equal(slots.valid, [True, False, False, False])
+    assert float(slots.start[0]) == 1.0 and int(slots.step[0]) == 7 and int(stats.own_kept) == 1
+    np.testing.assert_array_equal(held, [True, True, True, False])
+
+    hp = HParams.create(reset_own=1.0)
+    env = _StoredX()
+    state, use = D.own_starts(env, slots, hp, jax.random.key(2), n)
+    np.testing.assert_array_equal(use, [True] * n)
+    np.testing.assert_array_equal(state.physics, [1.0] * n)  # only the kept pickup
+    np.testing.assert_array_equal(state.step, [7] * n)
+    empty = slots.replace(valid=jnp.zeros(n, bool))
+    assert not bool(jnp.any(D.own_starts(env, empty, hp, jax.random.key(2), n)[1]))
+
+    # Every env's episode ends and restarts at its own pickup: none counts towards the frontier.
+    hook = D.reset_hook(state, jnp.float32(1.0), None, use, keep)
+    ends = _held_states([5.0] * n, [False] * n, [True] * n, [3] * n)
+    carry = (jnp.ones(n, bool), D.ResetStats.zeros(), jax.random.key(3), jnp.zeros(n, bool), slots)
+    (from_demo, stats, _, held, slots2), started = hook(carry, ends)
+    np.testing.assert_array_equal(from_demo, [False] * n)
+    np.testing.assert_array_equal(slots2.active, [True] * n)
+    np.testing.assert_array_equal(started.step, [7] * n)
+    assert (int(stats.own_starts), int(stats.ended)) == (n, n)

@@ -125,6 +125,20 @@ class Env:
         held = jnp.any(start.eq_active[jnp.array(self.scene.ids.weld_eqs)])
         return state_at(self, start, key, grasped=held)
 
+    def start_of(self, state: EnvState) -> StartState:
+        """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
+        grip under ``grasp="hold"``). The ``reset`` strategy keeps the agent's own pickups so."""
+        p = state.physics
+        return StartState(
+            qpos=p.qpos,
+            qvel=p.qvel,
+            ctrl=p.ctrl,
+            eq_active=p.eq_active,
+            mocap_pos=p.mocap_pos,
+            mocap_quat=p.mocap_quat,
+            grip=state.task.grip,
+        )
+
 
 def make_env(config: EnvConfig | None = None) -> Env:
     """Builds the scene, its physics backend and the task constants."""
@@ -283,6 +297,9 @@ class StartState:
     eq_active: jax.Array  # bool[neq]
     mocap_pos: jax.Array  # [nmocap, 3]
     mocap_quat: jax.Array  # [nmocap, 4]
+    # f32[7]: the window's weld pose in the tool frame of a held window (``grasp="hold"``); None: the
+    # first grasp weld's pose as built (what a demonstration, recorded with the snap, holds it at).
+    grip: jax.Array | None = None
 
 
 def draw_start(env: Env, key: jax.Array) -> StartState:
@@ -328,7 +345,11 @@ def state_at(env: Env, start: StartState, key: jax.Array, grasped=False) -> EnvS
         truncated=false,
         terminal_obs=obs,
         step=jnp.zeros((), jnp.int32),
-        task=_task0(env).replace(grasped=held, picked_reward_given=held),
+        task=_task0(env).replace(
+            grasped=held,
+            picked_reward_given=held,
+            grip=_grip0(env) if start.grip is None or env.config.grasp != "hold" else _f32(start.grip),
+        ),
         key=key,
         nonfinite=jnp.zeros((), jnp.int32),
     )

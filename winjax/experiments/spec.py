@@ -391,6 +391,20 @@ _VARIANTS = (
         "paced-all-slow-long-recent",
         (*_PACED, ("reset_fraction", 1.0), ("policy_lr", 3e-4), ("reset_pace", 0.3), ("reset_memory", 20)),
     ),
+    # A quarter of the curriculum's starts at the agent's own recent pickups, so that the carry is
+    # trained from the grips the agent makes: with demo rows it approaches as the person did and then
+    # fails the carry from its own grasp, which it is never started at otherwise.
+    (
+        "paced-all-slow-long-own",
+        (
+            *_PACED,
+            ("reset_fraction", 1.0),
+            ("policy_lr", 3e-4),
+            ("reset_pace", 0.3),
+            ("reset_memory", 20),
+            ("reset_own", 0.25),
+        ),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

@@ -51,6 +51,9 @@ CHECKPOINT_SUBDIR = "checkpoints"
 _ITEMS = ("learner", "rest", "meta")
 # (tree path now, tree path in checkpoints written before it moved)
 _MOVED = (("['strategy_state']['reset']", "['demo_reset']"),)
+# Leaves added since earlier checkpoints were written, which restore as zeros when absent: the reset
+# curriculum's held flags and its slots of the agent's own pickups (an empty buffer).
+_ADDED = ("['strategy_state']['reset'].held", "['strategy_state']['reset'].own")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -330,13 +333,22 @@ class CheckpointStore:
         fmt = meta["format"]
         targets = {name: _abstract_flat(tree, sh, fmt) for name, (tree, sh) in trees.items()}
         counts = meta.get("leaves", {})
+        renamed = {name: self._renamed_leaves(step, name, target) for name, target in targets.items()}
+        absent = {name: {} for name in targets}
         for name, target in targets.items():
-            if counts.get(name) != len(target):
+            if counts.get(name) != len(target) and any(k.startswith(_ADDED) for k in target):
+                stored = self._stored_names(step, name)
+                absent[name] = {
+                    k: v
+                    for k, v in target.items()
+                    if k.startswith(_ADDED) and k not in stored and k not in renamed[name]
+                }
+                targets[name] = {k: v for k, v in target.items() if k not in absent[name]}
+            if counts.get(name) != len(targets[name]):
                 raise ValueError(
                     f"{self.directory} step {step}: item {name!r} has {counts.get(name)} arrays, this "
                     f"run's state has {len(target)}: the checkpoint was written by a different env or config"
                 )
-        renamed = {name: self._renamed_leaves(step, name, target) for name, target in targets.items()}
         args = {
             name: ocp.args.StandardRestore({renamed[name].get(k, k): v for k, v in target.items()})
             for name, target in targets.items()
@@ -346,7 +358,12 @@ class CheckpointStore:
         for name in targets:
             back = {old: new for new, old in renamed[name].items()}
             items[name] = {back.get(k, k): v for k, v in got[name].items()}
+            items[name] |= {k: jnp.zeros(v.shape, v.dtype) for k, v in absent[name].items()}
         return ocp.args.Composite(**items), meta
+
+    def _stored_names(self, step: int, item: str) -> set[str]:
+        path = os.path.join(self.directory, str(step), item)
+        return set(ocp.StandardCheckpointer().metadata(path).item_metadata.keys())
 
     def _renamed_leaves(self, step: int, item: str, target: dict) -> dict[str, str]:
         """``{name in this version: name in the checkpoint}`` for leaves whose path has changed since
@@ -357,8 +374,7 @@ class CheckpointStore:
         }
         if not moves:
             return {}
-        path = os.path.join(self.directory, str(step), item)
-        stored = set(ocp.StandardCheckpointer().metadata(path).item_metadata.keys())
+        stored = self._stored_names(step, item)
         return {name: old for name, old in moves.items() if name not in stored and old in stored}
 
     def _step(self, step: int | None) -> int:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 from winjax.ppo.strategies.base import Restart, Strategy
 from winjax.ppo.strategies.dapg import Dapg, dapg_term, dapg_weight
 from winjax.ppo.strategies.reset import (
+    OwnStarts,
     Reset,
     ResetState,
     ResetStats,
@@ -29,6 +30,7 @@ from winjax.ppo.strategies.reset import (
     demo_start_state,
     demo_starts,
     last_start,
+    own_starts,
     reset_hook,
     reset_probability,
     reset_start_index,
@@ -127,6 +129,7 @@ __all__ = [
     "STRATEGIES",
     "Dapg",
     "DemoSlot",
+    "OwnStarts",
     "Paper",
     "Recompute",
     "Reset",
@@ -149,6 +152,7 @@ __all__ = [
     "in_order",
     "last_start",
     "masked_quantile",
+    "own_starts",
     "recompute_fields",
     "reset_hook",
     "reset_probability",

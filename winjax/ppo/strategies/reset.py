@@ -8,7 +8,8 @@ state the starts widen to the task's own (`ResetState`, `reset_hook`, `advance_c
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -84,6 +85,14 @@ class ResetHParams:
         Rule(integer=True, low=1, high=I32_MAX),
         "``reset``: updates over which the forward phase widens the starts to the task's own.",
     )
+    own: jax.Array = hparam(
+        0.0,
+        FRACTION,
+        "``reset``: the share of curriculum starts made at one of the agent's own recent pickups "
+        "instead of the frontier: the state of a training env where it picked the window up, with "
+        "its episode's clock, so that the carry is trained from the grips the agent makes. They do "
+        "not count towards the frontier's success rate.",
+    )
     memory: jax.Array = hparam(
         0,
         I32_SIZE,
@@ -92,6 +101,25 @@ class ResetHParams:
         "episode since the frontier last moved counts alike). At most about ``reset_memory`` updates' "
         "episodes then count, which must reach ``reset_min_episodes`` for the frontier to move.",
     )
+
+
+@struct.dataclass
+class OwnStarts:
+    """The agent's own pickups the curriculum can start episodes at (``reset_own``): one slot per
+    training env, holding the state of its latest pickup (its env's ``start_of``).
+
+    Attributes:
+        start: the env's start form of each slot's state, leading axis ``[B]``.
+        step: i32[B]: the episode step at which it picked the window up (an episode restarted there
+            keeps the time it had left).
+        valid: bool[B]: the slot holds a pickup.
+        active: bool[B]: env b's current episode started at one of them.
+    """
+
+    start: Any
+    step: jax.Array
+    valid: jax.Array
+    active: jax.Array
 
 
 @struct.dataclass
@@ -111,6 +139,8 @@ class ResetState:
             by ``1 - 1/reset_memory`` an update since it ended, with a ``reset_memory``).
         successes: f32[]: those of them that succeeded, weighted alike.
         forward: i32[]: updates into the forward phase (-1: still moving back).
+        held: bool[B]: env b's episode held the window at the last step the rollout's hook saw.
+        own: the agent's own pickups (`OwnStarts`; None for an env without ``start_of``).
     """
 
     back: jax.Array
@@ -118,16 +148,26 @@ class ResetState:
     ended: jax.Array
     successes: jax.Array
     forward: jax.Array
+    held: jax.Array | None = None
+    own: OwnStarts | None = None
 
     @classmethod
-    def zeros(cls, num_envs: int) -> ResetState:
+    def zeros(cls, num_envs: int, own_start=None) -> ResetState:
+        """The state before the first update; ``own_start``: a start form with a leading ``[B]`` axis
+        to shape the slots of the agent's own pickups (None: the curriculum keeps none)."""
         zero = jnp.zeros((), jnp.int32)
+        none = jnp.zeros((num_envs,), bool)
+        own = None
+        if own_start is not None:
+            own = OwnStarts(own_start, jnp.zeros((num_envs,), jnp.int32), none, none)
         return cls(
             back=zero,
-            from_demo=jnp.zeros((num_envs,), bool),
+            from_demo=none,
             ended=jnp.zeros((), jnp.float32),
             successes=jnp.zeros((), jnp.float32),
             forward=jnp.full((), -1, jnp.int32),
+            held=none,
+            own=own,
         )
 
     @property
@@ -141,8 +181,9 @@ class ResetStats:
     """Counts of one rollout: demo starts made, demo-started episodes that ended, and how they ended:
     installed (successes), terminated otherwise (collisions) or cut at their horizon or at a
     non-finite state (timeouts); and how many of those that ended had picked the window up (picked:
-    the task's ``picked_reward_given`` flag; always 0 for an env without it). An episode that ends on a
-    rollout's first step counts as picked only if it installed: the hook has not yet seen its flag."""
+    the task's ``picked_reward_given`` flag; always 0 for an env without it). Of the starts at the
+    agent's own pickups: how many were made, ended and succeeded (own_*), and the pickups kept
+    (own_kept)."""
 
     starts: jax.Array
     ended: jax.Array
@@ -150,6 +191,14 @@ class ResetStats:
     collisions: jax.Array
     timeouts: jax.Array
     picked: jax.Array
+    own_starts: jax.Array
+    own_ended: jax.Array
+    own_successes: jax.Array
+    own_kept: jax.Array
+
+    @classmethod
+    def zeros(cls) -> ResetStats:
+        return cls(*[jnp.zeros((), jnp.int32)] * len(dataclasses.fields(cls)))
 
 
 def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> jax.Array:
@@ -228,20 +277,47 @@ def demo_starts(
     return state.replace(step=step), judged
 
 
-def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
+def own_starts(env, own: OwnStarts, hp: HParams, key: jax.Array, num_envs: int) -> tuple[EnvState, jax.Array]:
+    """One first `EnvState` per env at one of the agent's own pickups (uniform over the kept ones),
+    each with the episode step it had there, and bool[num_envs]: the curriculum starts to make there
+    instead of at the frontier (each with chance ``reset_own``, none while no pickup is kept)."""
+    key_index, key_use, key_env = jax.random.split(key, 3)
+    logits = jnp.where(own.valid, 0.0, -jnp.inf)
+    indices = jax.random.categorical(key_index, logits, shape=(num_envs,))
+    starts = jax.tree.map(lambda x: x[indices], own.start)
+    state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
+    state = state.replace(step=own.step[indices].astype(state.step.dtype))
+    use = jnp.any(own.valid) & jax.random.bernoulli(key_use, hp.reset.own, (num_envs,))
+    return state, use
+
+
+def _per_env(chosen: jax.Array, fresh: jax.Array, old: jax.Array) -> jax.Array:
+    """``fresh`` where ``chosen`` (bool[B]), else ``old``, for a leaf with a leading ``[B]`` axis."""
+    if old.ndim == 0 or old.shape[0] != chosen.shape[0]:
+        # Not per env: MJX Warp shares some buffers (contacts, empty fields) across worlds.
+        return old
+    mask = chosen.reshape(chosen.shape + (1,) * (old.ndim - 1))
+    fresh = fresh if fresh.ndim == old.ndim else fresh[None]
+    return jnp.where(mask, fresh.astype(old.dtype), old)
+
+
+def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None, own=None, keep=None):
     """The rollout's restart hook: each auto-reset becomes ``start`` with probability ``p``.
 
-    ``start`` is one state for every env, or one per env (a leading ``[B]`` axis).
+    ``start`` is one state for every env, or one per env (a leading ``[B]`` axis). ``judged``
+    (bool[B]): the starts the frontier is judged by (None: all); ``own`` (bool[B]): the starts that are
+    at the agent's own pickups (`own_starts`; never judged); ``keep``: the env's ``start_of`` over a
+    batch, with which the hook keeps each env's latest pickup in the carry's `OwnStarts`.
 
     Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
-    ResetStats, key, held[B])``; ``held``: the env's episode had picked the window up at the last step
-    the hook saw (False at a rollout's start). A demo start keeps the step's reward, done, truncated,
+    ResetStats, key, held[B], OwnStarts or None)``; ``held``: the env's episode had picked the window
+    up at the last step the hook saw. A demo start keeps the step's reward, done, truncated,
     terminal_obs, key and nonfinite (they describe the finished episode and the env's own random
     stream) and takes the physics, observation, episode step and task flags of ``start``.
     """
 
     def hook(carry, nxt: EnvState):
-        from_demo, stats, key, held = carry
+        from_demo, stats, key, held, slots = carry
         key, key_pick = jax.random.split(key)
         done = nxt.done
         chosen = done & jax.random.bernoulli(key_pick, p, done.shape)
@@ -249,42 +325,48 @@ def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None):
         # Terminated without the install's reward: a collision (the paper's task ends on no other event).
         collision = done & ~nxt.truncated & (nxt.reward <= 0)
         ended = done & from_demo
-
-        def pick(fresh, old):
-            if old.ndim == 0 or old.shape[0] != chosen.shape[0]:
-                # Not per env: MJX Warp shares some buffers (contacts, empty fields) across worlds.
-                return old
-            mask = chosen.reshape(chosen.shape + (1,) * (old.ndim - 1))
-            fresh = fresh if fresh.ndim == old.ndim else fresh[None]
-            return jnp.where(mask, fresh.astype(old.dtype), old)
+        at_own = jnp.zeros_like(chosen) if own is None else chosen & own
+        own_ended = jnp.zeros_like(chosen) if slots is None else done & slots.active
 
         replaced = jax.tree.map(
-            pick,
+            lambda fresh, old: _per_env(chosen, fresh, old),
             (start.physics, start.obs, start.step, start.task),
-            (
-                nxt.physics,
-                nxt.obs,
-                nxt.step,
-                nxt.task,
-            ),
+            (nxt.physics, nxt.obs, nxt.step, nxt.task),
         )
         physics, obs, step, task = replaced
         nxt = nxt.replace(physics=physics, obs=obs, step=step, task=task)
-        stats = ResetStats(
-            starts=stats.starts + jnp.sum(chosen.astype(jnp.int32)),
-            ended=stats.ended + jnp.sum(ended.astype(jnp.int32)),
-            successes=stats.successes + jnp.sum((ended & success).astype(jnp.int32)),
-            collisions=stats.collisions + jnp.sum((ended & collision).astype(jnp.int32)),
-            timeouts=stats.timeouts + jnp.sum((ended & nxt.truncated).astype(jnp.int32)),
-            picked=stats.picked + jnp.sum((ended & (held | success)).astype(jnp.int32)),
-        )
         # After the replacement: a demo start past the pickup begins its episode holding the window.
         flag = getattr(nxt.task, "picked_reward_given", None)
-        held = jnp.zeros_like(held) if flag is None else flag.astype(bool)
+        now_held = jnp.zeros_like(held) if flag is None else flag.astype(bool)
+        # Picked up by the agent within an episode that goes on.
+        kept = now_held & ~held & ~done if keep is not None and slots is not None else jnp.zeros_like(held)
+        count = lambda x: jnp.sum(x.astype(jnp.int32))  # noqa: E731
+        stats = ResetStats(
+            starts=stats.starts + count(chosen),
+            ended=stats.ended + count(ended),
+            successes=stats.successes + count(ended & success),
+            collisions=stats.collisions + count(ended & collision),
+            timeouts=stats.timeouts + count(ended & nxt.truncated),
+            picked=stats.picked + count(ended & (held | success)),
+            own_starts=stats.own_starts + count(at_own),
+            own_ended=stats.own_ended + count(own_ended),
+            own_successes=stats.own_successes + count(own_ended & success),
+            own_kept=stats.own_kept + count(kept),
+        )
+        if slots is not None:
+            if keep is not None:
+                fresh = keep(nxt)
+                slots = slots.replace(
+                    start=jax.tree.map(lambda f, o: _per_env(kept, f, o), fresh, slots.start),
+                    step=jnp.where(kept, nxt.step, slots.step),
+                    valid=slots.valid | kept,
+                )
+            slots = slots.replace(active=jnp.where(done, at_own, slots.active))
         # Only starts the frontier is judged by count as demo-started in its success rate.
         counted = chosen if judged is None else chosen & judged
+        counted = counted & ~at_own
         from_demo = jnp.where(done, counted, from_demo)
-        return (from_demo, stats, key, held), nxt
+        return (from_demo, stats, key, now_held, slots), nxt
 
     return hook
 
@@ -320,18 +402,13 @@ def advance_curriculum(
     move = passed & ~at_start
     begin_forward = passed & at_start
     forward = jnp.where(begin_forward, 0, jnp.where(~reverse & active, state.forward + 1, state.forward))
-    return ResetState(
+    return state.replace(
         back=state.back + jnp.where(move, hp.reset.step, 0),
         from_demo=from_demo,
         ended=jnp.where(passed, 0.0, ended),
         successes=jnp.where(passed, 0.0, successes),
         forward=forward.astype(jnp.int32),
     )
-
-
-def _no_stats() -> ResetStats:
-    zero = jnp.zeros((), jnp.int32)
-    return ResetStats(zero, zero, zero, zero, zero, zero)
 
 
 class Reset(Strategy):
@@ -346,6 +423,11 @@ class Reset(Strategy):
         "reset/collisions": np.int32(0),
         "reset/timeouts": np.int32(0),
         "reset/picked": np.int32(0),
+        "reset/own_starts": np.int32(0),
+        "reset/own_ended": np.int32(0),
+        "reset/own_successes": np.int32(0),
+        "reset/own_kept": np.int32(0),
+        "reset/own_slots": np.int32(0),
         "reset/frontier": np.int32(0),
         "reset/frontier_steps": np.int32(0),
         "reset/frontier_rate": np.float32(0.0),
@@ -368,32 +450,40 @@ class Reset(Strategy):
         steps on the paper's task) before the curriculum saw any. With N = 0 the probability is 0
         and the states are M1's; the keys are M1's too (a fold of the env key, not a new split)."""
         num_envs = ppo.config.num_envs
-        reset = ResetState.zeros(num_envs)
+        own = jax.vmap(ppo.env.start_of)(env_state) if hasattr(ppo.env, "start_of") else None
+        reset = ResetState.zeros(num_envs, own)
         key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
         start, judged = demo_starts(ppo.env, ppo.demos, hp, reset.back, key_state, num_envs)
         p = reset_probability(hp, jnp.zeros((), jnp.int32), reset)
         everyone = env_state.replace(done=jnp.ones_like(env_state.done))
         hook = reset_hook(start, p, judged)
-        carry = (reset.from_demo, _no_stats(), key_hook, jnp.zeros((num_envs,), bool))
-        (from_demo, _, _, _), started = hook(carry, everyone)
-        return started.replace(done=env_state.done), reset.replace(from_demo=from_demo)
+        carry = (reset.from_demo, ResetStats.zeros(), key_hook, reset.held, reset.own)
+        (from_demo, _, _, held, _), started = hook(carry, everyone)
+        return started.replace(done=env_state.done), reset.replace(from_demo=from_demo, held=held)
 
     def restart(self, ppo, state, hp, update_idx, key):
         with jax.named_scope("ppo/demo_reset"):
+            num_envs = ppo.config.num_envs
             key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
-            start, judged = demo_starts(ppo.env, ppo.demos, hp, state.back, key_state, ppo.config.num_envs)
+            start, judged = demo_starts(ppo.env, ppo.demos, hp, state.back, key_state, num_envs)
+            own, keep = None, None
+            if state.own is not None:
+                # Its own fold: the frontier's keys stay as they are without reset_own.
+                at_own, own = own_starts(ppo.env, state.own, hp, jax.random.fold_in(key, 2), num_envs)
+                start = jax.tree.map(lambda fresh, old: _per_env(own, fresh, old), at_own, start)
+                keep = jax.vmap(ppo.env.start_of)
             p = reset_probability(hp, update_idx, state)
             return Restart(
-                hook=reset_hook(start, p, judged),
-                carry=(state.from_demo, _no_stats(), key_hook, jnp.zeros_like(state.from_demo)),
+                hook=reset_hook(start, p, judged, own, keep),
+                carry=(state.from_demo, ResetStats.zeros(), key_hook, state.held, state.own),
                 metrics={"reset/probability": p},
             )
 
     def finish(self, ppo, state, restart_carry, hp, update_idx):
-        from_demo, stats, _, _ = restart_carry
+        from_demo, stats, _, held, own = restart_carry
         active = update_idx < hp.demo.updates
         last = last_start(ppo.demos, hp)
-        state = advance_curriculum(state, stats, hp, active, from_demo, last)
+        state = advance_curriculum(state, stats, hp, active, from_demo, last).replace(held=held, own=own)
         return state, {
             "reset/starts": stats.starts,
             "reset/ended": stats.ended,
@@ -401,6 +491,13 @@ class Reset(Strategy):
             "reset/collisions": stats.collisions,
             "reset/timeouts": stats.timeouts,
             "reset/picked": stats.picked,
+            "reset/own_starts": stats.own_starts,
+            "reset/own_ended": stats.own_ended,
+            "reset/own_successes": stats.own_successes,
+            "reset/own_kept": stats.own_kept,
+            "reset/own_slots": jnp.zeros((), jnp.int32)
+            if own is None
+            else jnp.sum(own.valid.astype(jnp.int32)),
             "reset/frontier": state.back,
             # Demo steps back from the last start, whether ``back`` counts steps or motion.
             "reset/frontier_steps": last - reset_start_index(ppo.demos, hp, state.back),
