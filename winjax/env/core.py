@@ -128,16 +128,7 @@ class Env:
     def start_of(self, state: EnvState) -> StartState:
         """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
         grip under ``grasp="hold"``). The ``reset`` strategy keeps the agent's own pickups so."""
-        p = state.physics
-        return StartState(
-            qpos=p.qpos,
-            qvel=p.qvel,
-            ctrl=p.ctrl,
-            eq_active=p.eq_active,
-            mocap_pos=p.mocap_pos,
-            mocap_quat=p.mocap_quat,
-            grip=state.task.grip,
-        )
+        return StartState(**{f: getattr(state.physics, f) for f in PHYSICS_FIELDS}, grip=state.task.grip)
 
 
 def make_env(config: EnvConfig | None = None) -> Env:
@@ -300,6 +291,10 @@ class StartState:
     # f32[7]: the window's weld pose in the tool frame of a held window (``grasp="hold"``); None: the
     # first grasp weld's pose as built (what a demonstration, recorded with the snap, holds it at).
     grip: jax.Array | None = None
+
+
+# The fields of a `StartState` that are the physics state's (``grip`` is the task's).
+PHYSICS_FIELDS = ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat")
 
 
 def draw_start(env: Env, key: jax.Array) -> StartState:
@@ -475,7 +470,7 @@ def restart_where(env: Env, state: EnvState, start, mask: jax.Array) -> EnvState
     ``nonfinite`` stay ``state``'s.
     """
     pick = lambda a, b: jnp.where(mask, a, b)  # noqa: E731
-    fields = {f: pick(getattr(start, f), getattr(state.physics, f)) for f in StartState.__dataclass_fields__}
+    fields = {f: pick(getattr(start, f), getattr(state.physics, f)) for f in PHYSICS_FIELDS}
     fields["time"] = pick(jnp.zeros_like(state.physics.time), state.physics.time)
     if hasattr(state.physics, "qacc_warmstart"):
         fields["qacc_warmstart"] = pick(

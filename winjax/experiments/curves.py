@@ -145,6 +145,7 @@ def curriculum(w: dict) -> dict:
             + ("policy_std", "approx_kl")
         }
         d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "picked": []}
+        d |= {"own_share": [], "own_success": []}
         d["demo_steps"] = span
         for u in sorted(by_update):
             rs = by_update[u]
@@ -174,6 +175,15 @@ def curriculum(w: dict) -> dict:
             ):
                 n = sum(r.get(col) or 0 for r in rs)
                 d[k].append(float(n / ended) if ended and all(r.get(col) is not None for r in rs) else None)
+            # The starts at the agent's own pickups: their share of the curriculum's starts, and how
+            # often the episodes from them installed (None without any).
+            starts = sum(r.get("reset_starts") or 0 for r in rs)
+            own = sum(r.get("reset_own_starts") or 0 for r in rs)
+            own_ended = sum(r.get("reset_own_ended") or 0 for r in rs)
+            d["own_share"].append(float(own / starts) if starts else None)
+            d["own_success"].append(
+                float(sum(r.get("reset_own_successes") or 0 for r in rs) / own_ended) if own_ended else None
+            )
             # The learner's state beside the frontier's (median over seeds): a stall with a shrinking
             # policy and a growing KL is the learner's, not the curriculum's.
             for k in ("policy_std", "approx_kl"):

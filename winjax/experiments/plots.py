@@ -209,7 +209,7 @@ def _trailing_mean(y, window: int) -> np.ndarray:
 def plot_curriculum(results: dict, path: str) -> str | None:
     """The reverse-then-forward curriculum, one colour a strategy: how far back the frontier stands
     (each demonstration's median seed thin, the median over demonstrations thick), success from the
-    frontier, how the frontier's episodes end (collided solid, timed out dashed, had picked the window
+    frontier (and from the agent's own pickups, dashed), how the frontier's episodes end (collided solid, timed out dashed, had picked the window
     up dotted) and the chance p_k
     that an episode starts at it; rates as 20-update trailing means."""
     cur = results.get("curriculum") or {}
@@ -227,6 +227,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
     panels = (
         (0, "frontier_q50", False, "-"),
         (1, "frontier_rate", True, "-"),
+        (1, "own_success", True, "--"),
         (2, "collided", True, "-"),
         (2, "timed_out", True, "--"),
         (2, "picked", True, ":"),
@@ -257,7 +258,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
         )
     titles = (
         "frontier: fraction of the demo walked back",
-        f"success from the frontier ({window}-update mean)",
+        f"success from the frontier -, from own pickups -- ({window}-update mean)",
         "frontier episodes: collided -, timed out --, had picked up :",
         "p_k (start at it)",
     )

@@ -135,6 +135,12 @@ def curriculum_lines(curriculum: dict) -> list[str]:
             picked = [x for x in d.get("picked", [])[-20:] if x is not None]
             if picked:
                 line += f", {float(np.mean(picked)):.0%} had picked the window up"
+        own = [x for x in d.get("own_share", [])[-20:] if x]
+        if own:
+            success = [x for x in d.get("own_success", [])[-20:] if x is not None]
+            line += f"; {float(np.mean(own)):.0%} of its starts at the agent's own pickups"
+            if success:
+                line += f", {float(np.mean(success)):.0%} of those installed"
         lines.append(line)
     return lines
 
