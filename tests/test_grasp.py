@@ -90,3 +90,15 @@ def test_a_held_window_stays_where_the_tool_met_it_through_the_carry(held):
     # The weld yields under the window's weight and the arm's accelerations, by millimetres and a degree.
     assert np.abs(poses[:end, :3] - grip[:3]).max() < 1e-2
     assert _angle_deg(poses[:end, 3:], grip[3:]).max() < 2.0
+
+
+def test_an_episode_restarted_at_a_pickup_holds_the_window_at_its_grip(held):
+    """``start_of`` and ``start_from`` restart an episode at the agent's own pickup (what the reset
+    curriculum's ``reset_own`` does): the same physics state, held, at the grip where it was met."""
+    env, state, _ = held
+    again = env.start_from(env.start_of(state), jax.random.key(1))
+    for f in core.PHYSICS_FIELDS:
+        np.testing.assert_array_equal(getattr(again.physics, f), getattr(state.physics, f))
+    np.testing.assert_array_equal(again.task.grip, state.task.grip)
+    assert bool(again.task.grasped) and bool(again.task.picked_reward_given)
+    np.testing.assert_allclose(again.obs, state.obs, atol=1e-6)
