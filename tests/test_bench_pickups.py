@@ -12,6 +12,7 @@ def test_a_near_exact_replay_picks_up_with_the_demos_weld_and_does_not_collide()
     assert row["collided_before_pickup"] == 0 and row["collided_after_pickup"] == 0
     assert row["demo_collides_after_pickup"] is False
     assert row["joint_distance_at_pickup_median"] < 1e-2
+    assert row["demo_installs"] is True and row["grip_offset_median"] is None  # the snap keeps no grip
     text = pickups.report([row], 5)
     assert "all: 2 pickups, 2 with the demonstration's weld, 0 collided within 5 steps" in text
 

@@ -7,7 +7,9 @@ then replay them exactly (``--noisy-carry`` keeps the noise on) for ``--after`` 
 demonstration: the pickups, the weld each turned on against the demonstration's own, how far the arm's
 joints were from the demonstration's at its pickup, and the collisions within ``--after`` steps of the
 pickup (the demonstration's own pickup is checked the same way), and the turn the weld gives the
-window at each pickup, for those that then hit the arm and those that did not. It separates what a
+window at each pickup, for those that then hit the arm and those that did not; and whether the
+demonstration's own actions, replayed whole, install under the grasp, and with ``--grasp hold`` how
+far from the tool face its pickups hold the window. It separates what a
 learner's own grasps do to the carry from what its policy does after them. ``--weld-solref`` replays
 them in a scene whose grasp weld pulls the window onto the tool face more slowly (MuJoCo's time
 constant and damping ratio), to see how much of it is the weld's snap; ``--grasp hold`` replays them
@@ -53,6 +55,7 @@ def probe(
     env = make_env(EnvConfig.paper(backend="c", scene=scene, grasp=grasp))
     demos = load_bundled() if demos is None else demos
     step = jax.jit(jax.vmap(lambda s, a: core.step(env, s, a)))
+    built = np.asarray(env.consts.eq_data[env.scene.ids.weld_eqs[0], 3:10])
     rows = []
     episodes = list(range(demos.num_episodes)) if episodes is None else list(episodes)
     for e, r in zip(episodes, replay(env, demos, episodes), strict=True):
@@ -69,6 +72,7 @@ def probe(
         weld = np.full(envs, -1)
         q_dist = np.full(envs, np.nan)
         snap = np.full(envs, np.nan)
+        offset = np.full(envs, np.nan)
         for t in range(t0 + 1, min(t0 + 1 + 2 * back + after, len(actions))):
             noise = sigma * rng.standard_normal((envs, 7)).astype(np.float32)
             if not noisy_carry:
@@ -80,6 +84,8 @@ def probe(
             weld[new] = np.asarray(state.physics.eq_active)[new].argmax(1)
             q_dist[new] = np.linalg.norm(np.asarray(state.physics.qpos)[new, :7] - r.qpos[t_pick][:7], axis=1)
             snap[new] = snap_angle(env, state.physics)[new]
+            if state.task.grip is not None:
+                offset[new] = np.linalg.norm(np.asarray(state.task.grip)[new, :3] - built[:3], axis=1)
             collided_at[(collided_at < 0) & collided] = t
             if np.all((picked_at >= 0) & (t - picked_at >= after) | (collided_at >= 0)):
                 break
@@ -93,6 +99,10 @@ def probe(
                 "demo_steps": len(actions),
                 "demo_weld": demo_weld,
                 "demo_collides_after_pickup": bool(r.collided[t_pick : t_pick + after].any()),
+                # The demonstration's own actions, replayed whole under this grasp.
+                "demo_installs": bool(r.installed.any()),
+                # With the hold grasp: how far from the tool face the pickups hold the window [m].
+                "grip_offset_median": float(np.nanmedian(offset)) if np.isfinite(offset).any() else None,
                 "picked": int(picked.sum()),
                 "same_weld": int((picked & (weld == demo_weld)).sum()),
                 "collided_before_pickup": int(
@@ -144,7 +154,13 @@ def report(rows: list[dict], after: int) -> str:
         f"demo {r['demo']}: {r['picked']} picked, {r['same_weld']} with its weld, "
         f"{r['collided_after_pickup']} collided within {after} steps "
         f"(the demo: {'yes' if r['demo_collides_after_pickup'] else 'no'}), joints "
-        f"{r['joint_distance_at_pickup_median'] or float('nan'):.3f} rad from the demo's"
+        f"{r['joint_distance_at_pickup_median'] or float('nan'):.3f} rad from the demo's; its own "
+        f"actions install under this grasp: {'yes' if r['demo_installs'] else 'no'}"
+        + (
+            f"; grips {r['grip_offset_median'] * 100:.1f} cm from the tool face"
+            if r["grip_offset_median"]
+            else ""
+        )
         for r in rows
     ]
     lines.append(
