@@ -113,7 +113,7 @@ approx_kl clip_frac grad_norm explained_variance policy_std sgd_steps kl_stopped
 demo_ratio demo_clip_frac demo_abs_adv demo_abs_adv_raw demo_adv_mean demo_adv_raw_mean
 demo_log_ratio_mean demo_log_ratio_std demo_ratio_q10 demo_ratio_q50 demo_ratio_q90 demo_clip_frac_start
 demo_grad_share dapg_loss sil_loss dapg_weight sil_rows reset_starts reset_ended reset_successes reset_collisions
-reset_timeouts reset_picked reset_back
+reset_timeouts reset_picked reset_own_starts reset_own_ended reset_own_successes reset_own_kept reset_own_slots reset_back
 reset_frontier_steps reset_frontier_rate reset_forward reset_probability nonfinite_rows nonfinite_grads env_nonfinite_resets
 nonfinite_actions""".split()
 
