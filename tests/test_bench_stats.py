@@ -169,3 +169,10 @@ def test_curriculum_report_line_gives_how_the_last_frontier_episodes_ended():
     # A record written before the outcomes were kept reads as it did.
     (old,) = curriculum_lines({"M2 d0 N9 reset": d})
     assert old.endswith("median frontier at the end 100% of the demo")
+    # Starts at the agent's own pickups: an update without any counts as a share of 0, and a run
+    # without them (shares of 0 throughout) says nothing of them.
+    own = dict(own_share=[None, 0.0, 0.5], own_success=[None, None, 0.2])
+    (line,) = curriculum_lines({"M2 d0 N9 reset": dict(d, **outcomes, **own)})
+    assert line.endswith("; 25% of its starts at the agent's own pickups, 20% of those installed")
+    (none,) = curriculum_lines({"M2 d0 N9 reset": dict(d, **outcomes, own_share=[None, 0.0, 0.0])})
+    assert "own pickups" not in none

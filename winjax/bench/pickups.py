@@ -158,7 +158,7 @@ def report(rows: list[dict], after: int) -> str:
         f"actions install under this grasp: {'yes' if r['demo_installs'] else 'no'}"
         + (
             f"; grips {r['grip_offset_median'] * 100:.1f} cm from the tool face"
-            if r["grip_offset_median"]
+            if r["grip_offset_median"] is not None
             else ""
         )
         for r in rows

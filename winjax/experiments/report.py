@@ -135,8 +135,9 @@ def curriculum_lines(curriculum: dict) -> list[str]:
             picked = [x for x in d.get("picked", [])[-20:] if x is not None]
             if picked:
                 line += f", {float(np.mean(picked)):.0%} had picked the window up"
-        own = [x for x in d.get("own_share", [])[-20:] if x]
-        if own:
+        # Updates without any start at the agent's own pickups count as a share of 0.
+        own = [x for x in d.get("own_share", [])[-20:] if x is not None]
+        if any(own):
             success = [x for x in d.get("own_success", [])[-20:] if x is not None]
             line += f"; {float(np.mean(own)):.0%} of its starts at the agent's own pickups"
             if success:

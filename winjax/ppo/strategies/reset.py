@@ -91,8 +91,7 @@ class ResetHParams:
         "``reset``: the chance that a training env's curriculum starts of an update are at one of the "
         "agent's own recent pickups instead of the frontier: the state of a training env where it "
         "picked the window up, with its episode's clock, so that the carry is trained from the grips "
-        "the agent makes. Such episodes are short, so more than this share of the starts are there. "
-        "They do not count towards the frontier's success rate.",
+        "the agent makes. They do not count towards the frontier's success rate.",
     )
     memory: jax.Array = hparam(
         0,
