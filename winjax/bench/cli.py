@@ -63,6 +63,13 @@ def add_parser(sub) -> None:
         "(default: the preset's)",
     )
     c.add_argument(
+        "--demo-retime",
+        type=float,
+        default=None,
+        help="replay the demonstrations at up to this fraction of the arm's speed limit first, e.g. 1 "
+        "(winjax.demos.retime; default: the preset's, 0 = as recorded)",
+    )
+    c.add_argument(
         "--n-values",
         default=None,
         help="comma-separated N (updates with demonstrations) swept for every demonstration, e.g. "
@@ -207,6 +214,10 @@ def resolve(args):
         changes["demos"] = _demo_indices(args.demos, p)
     if args.n_values is not None:
         changes["n_values"] = _n_values(args.n_values, p)
+    if args.demo_retime is not None:
+        if not 0 <= args.demo_retime <= 1:
+            raise ValueError(f"--demo-retime must be in [0, 1], got {args.demo_retime}")
+        changes["demo_retime"] = args.demo_retime
     if args.warp_graph_mode is not None:
         changes["env"] = dataclasses.replace(changes.get("env", p.env), warp_graph_mode=args.warp_graph_mode)
     if _at_least("pybullet-budget-s", args.pybullet_budget_s, 0) is not None:

@@ -260,7 +260,7 @@ def read_demo_set(path: str, env, strategies=()):
     return DemoSet(**{k: jnp.asarray(v) for k, v in arrays.items()})
 
 
-def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False):
+def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False, retime: float = 0.0):
     """Demonstrations for training: the learner's `winjax.ppo.demo.DemoSet` from a file or folder.
 
     Every file is checked (see the module doc) and, unless ``allow_unvalidated``, replayed by the
@@ -275,6 +275,9 @@ def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False):
         ppo: the `PPOConfig` (``demo_slot`` rows per demonstration, ``demo_strategies``).
         hp: the `HParams` (``gamma`` of the stored values).
         allow_unvalidated: skip the replay (and accept DemoSet-field files, which cannot be replayed).
+        retime: > 0 replays the recorded sets at up to this fraction of the arm's speed limit first
+            (`winjax.demos.retime`: the person's joint-target path in a few hundred steps); 0 uses
+            them as recorded.
     """
     from winjax.demos.preprocess import to_demo_set
 
@@ -282,6 +285,8 @@ def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False):
         raise ValueError("demonstrations need a demo slot: set PPOConfig.demo_slot (ppo.demo_slot=ROWS) > 0")
     path = str(path)
     if os.path.isfile(path) and is_demo_set_file(path):
+        if retime:
+            raise DemoError(path, "actions", "a recorded set to retime", "DemoSet rows only")
         demo_set = read_demo_set(path, env, ppo.demo_strategies)
         if not allow_unvalidated:
             raise _not_replayable(path)
@@ -289,6 +294,11 @@ def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False):
     checked = check_demos(path, env, validate=not allow_unvalidated)
     require_usable(checked)
     demos = checked.demos
+    if retime:
+        from winjax.demos.retime import retime as retime_demos
+
+        source = checked.sources[0][0]
+        demos, _ = retime_demos(replay_env(replay_config(demos, env.config.scene, source)), demos, retime)
     # The actions are fractions of the joints' speed limits: the same numbers must move the training
     # env's joints by as much as they moved the recording's.
     recorded = float(demos.metadata["env"].get("action_scale", 1.0))

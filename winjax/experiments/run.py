@@ -80,7 +80,7 @@ def bundled_demo_set(p: ConvergencePreset, env):
     from winjax.demos.bundled import BUNDLED_DIR
     from winjax.demos.loading import load_demos
 
-    demo_set = load_demos(BUNDLED_DIR, env, p.ppo, p.hp)
+    demo_set = load_demos(BUNDLED_DIR, env, p.ppo, p.hp, retime=p.demo_retime)
     if max(p.demos) >= demo_set.num_demos:
         raise ValueError(f"preset {p.name} uses demo {max(p.demos)} but {demo_set.num_demos} are bundled")
     return demo_set
@@ -297,6 +297,7 @@ def run_experiment(
             "hp": hparams_to_json(p.hp),
             "seeds": p.seeds,
             "demos": list(p.demos),
+            "demo_retime": p.demo_retime,
             "n_values": list(p.n_values),
             "budget_updates": p.budget_updates,
             "budget_minutes": p.budget_minutes,

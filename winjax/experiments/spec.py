@@ -96,6 +96,8 @@ class ConvergencePreset:
             setting is labelled with the first.
         strategy_n: ``(strategy, N)`` pairs: a strategy that runs at its own N instead of
             ``n_values`` (a curriculum runs for as long as it needs, not for the paper's 20 updates).
+        demo_retime: > 0: the demonstrations replayed at up to this fraction of the arm's speed
+            limit (`winjax.demos.retime`), for every strategy; 0: as the person recorded them.
         variants: ``(name, ((hparam, value), ...))`` pairs: a strategy written ``composition@name``
             in ``strategies`` runs that composition with these `HParams` changes on top of ``hp`` (flat
             names), so settings of one strategy compare side by side in the same program.
@@ -123,8 +125,13 @@ class ConvergencePreset:
     strategies: tuple[str, ...] = ("paper",)
     strategy_n: tuple[tuple[str, int], ...] = ()
     variants: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
+    demo_retime: float = 0.0
 
     def __post_init__(self):
+        if not 0 <= self.demo_retime <= 1:
+            raise ValueError(
+                f"ConvergencePreset.demo_retime: expected a fraction in [0, 1], found {self.demo_retime}"
+            )
         known = dict(self.variants)
         for st in self.strategies:
             _, _, variant = st.partition("@")
@@ -403,6 +410,21 @@ _VARIANTS = (
             ("reset_pace", 0.3),
             ("reset_memory", 20),
             ("reset_own", 0.25),
+        ),
+    ),
+    # For demonstrations retimed to the arm's speed (``demo_retime``: 200-330 steps instead of
+    # 6,000-8,000): the frontier moves 8 steps at a time, demo starts spread over the 16 behind it,
+    # and an episode gets 200 steps plus all of the demo's remaining ones.
+    (
+        "retimed",
+        (
+            ("reset_step", 8),
+            ("reset_window", 16),
+            ("reset_horizon", 200),
+            ("reset_pace", 1.0),
+            ("reset_fraction", 1.0),
+            ("policy_lr", 3e-4),
+            ("reset_memory", 20),
         ),
     ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
