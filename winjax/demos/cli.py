@@ -171,6 +171,28 @@ def cmd_export(args) -> int:
     return cmd_convert(args)
 
 
+def cmd_retime(args) -> int:
+    """A checked set replayed at the arm's speed (`winjax.demos.retime`) into a new .npz."""
+    from winjax.demos.io import save_demos
+    from winjax.demos.loading import check_demos, replay_config, replay_env, require_usable
+    from winjax.demos.retime import retime
+
+    if not _is_npz(args.out):
+        raise ValueError(f"--out {args.out}: demos retime writes a winjax .npz (a path ending in .npz)")
+    env = _check_env()
+    checked = check_demos(args.src, env)
+    require_usable(checked)
+    demos = checked.demos
+    out, info = retime(replay_env(replay_config(demos, env.config.scene, args.src)), demos, args.max_action)
+    path = save_demos(args.out, out)
+    for e, (a, b, cap) in enumerate(
+        zip(info.lengths_before, info.lengths_after, info.max_action, strict=True)
+    ):
+        print(f"  episode {e}: {a} -> {b} steps (at up to {cap:g} of the speed limit)")
+    print(f"wrote {out.num_episodes} retimed demonstration(s) to {path}")
+    return 0
+
+
 def cmd_info(args) -> int:
     from winjax.demos.io import load_demos
 
@@ -268,6 +290,18 @@ def add_demos_subcommands(subparsers, record_web=None) -> argparse.ArgumentParse
     ex.add_argument("dst", help="destination: .hdf5/.h5, .csv, or a folder with a trailing / (Minari)")
     _add_destination_options(ex, FOREIGN_FORMATS)
     ex.set_defaults(fn=cmd_export)
+
+    t = sub.add_parser(
+        "retime",
+        help="replay demonstrations at the arm's speed: the same joint-target path in fewer steps",
+        formatter_class=fmt,
+    )
+    t.add_argument("src", help="an .npz or a folder of them (as train --demos reads them)")
+    t.add_argument("--out", default="demos/retimed.npz", help="the .npz to write")
+    t.add_argument(
+        "--max-action", type=float, default=1.0, help="largest merged action, a fraction of the speed limit"
+    )
+    t.set_defaults(fn=cmd_retime)
 
     i = sub.add_parser("info", help="describe a demonstration file", formatter_class=fmt)
     i.add_argument("file")
