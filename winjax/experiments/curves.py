@@ -125,8 +125,8 @@ def curriculum(w: dict) -> dict:
     """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
     of the demo walked back (median and quartiles), success from the frontier, the share of the
     seeds in the forward phase, p_k, the shares of the update's frontier episodes that ended in a
-    collision or at their horizon or had picked the window up, and the policy's standard deviation and
-    approximate KL (medians). Empty without the strategy."""
+    collision or at their horizon or had picked the window up, and the policy's standard deviation,
+    approximate KL and training episodes' return (medians). Empty without the strategy."""
     lengths = w.get("demo_starts")
     rows: dict[str, dict[int, list[dict]]] = {}
     for g in w["groups"]:
@@ -142,7 +142,7 @@ def curriculum(w: dict) -> dict:
         d = {
             k: []
             for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")
-            + ("policy_std", "approx_kl")
+            + ("policy_std", "approx_kl", "episode_return")
         }
         d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "picked": []}
         d |= {"own_share": [], "own_success": []}
@@ -185,8 +185,10 @@ def curriculum(w: dict) -> dict:
                 float(sum(r.get("reset_own_successes") or 0 for r in rs) / own_ended) if own_ended else None
             )
             # The learner's state beside the frontier's (median over seeds): a stall with a shrinking
-            # policy and a growing KL is the learner's, not the curriculum's.
-            for k in ("policy_std", "approx_kl"):
+            # policy and a growing KL is the learner's, not the curriculum's. The training episodes'
+            # return, from the task's own starts once the forward phase has ended, is the stochastic
+            # policy's success beside the evals' deterministic one.
+            for k in ("policy_std", "approx_kl", "episode_return"):
                 vals = [r[k] for r in rs if r.get(k) is not None]
                 d[k].append(float(np.median(vals)) if vals else None)
         # Shares and fractions of a few hundred episodes or demo steps: six digits say all they can.
