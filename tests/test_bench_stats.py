@@ -130,8 +130,8 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
     setting = Setting(demo=0, n=10, strategy="reset")
     row = dict(update=0, reset_frontier_steps=30, reset_frontier_rate=0.5, reset_probability=0.9)
     rows = [
-        dict(row, seed=0, reset_forward=0, policy_std=0.2, approx_kl=0.01),
-        dict(row, seed=1, reset_forward=-1, policy_std=0.4, approx_kl=0.03),
+        dict(row, seed=0, reset_forward=0, policy_std=0.2, approx_kl=0.01, episode_return=-1.0),
+        dict(row, seed=1, reset_forward=-1, policy_std=0.4, approx_kl=0.03, episode_return=2.0),
     ]
     outcomes = [
         dict(reset_ended=3, reset_collisions=1, reset_timeouts=2, reset_picked=3),
@@ -146,7 +146,9 @@ def test_curriculum_summary_counts_the_forward_phase_from_its_first_update():
     }
     d = curves.curriculum(w)[setting.name]
     assert d["forward_share"] == [0.5] and d["frontier_q50"] == [0.5] and d["demo_steps"] == 60
-    np.testing.assert_allclose([d["policy_std"][0], d["approx_kl"][0]], [0.3, 0.02])
+    np.testing.assert_allclose(
+        [d["policy_std"][0], d["approx_kl"][0], d["episode_return"][0]], [0.3, 0.02, 0.5]
+    )
     # Outcomes pooled over the seeds' ended frontier episodes: 2 of 4 collided, 2 of 4 timed out.
     assert d["collided"] == [0.5] and d["timed_out"] == [0.5] and d["picked"] == [0.75]
     # No frontier episode ended: no share, rather than a 0 that reads as none collided.
