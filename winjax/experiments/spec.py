@@ -427,6 +427,23 @@ _VARIANTS = (
             ("reset_memory", 20),
         ),
     ),
+    # The frontier moves at a success rate of 0.8, not 0.5: at 0.5 it reached the retimed demo's
+    # start within 60-220 updates on a CPU run of demo 0, with episodes from there succeeding about
+    # half the time, and once the forward phase had ended the training episodes from the task's own
+    # starts succeeded for one seed of two.
+    (
+        "retimed-strict",
+        (
+            ("reset_step", 8),
+            ("reset_window", 16),
+            ("reset_horizon", 200),
+            ("reset_pace", 1.0),
+            ("reset_fraction", 1.0),
+            ("policy_lr", 3e-4),
+            ("reset_memory", 20),
+            ("reset_threshold", 0.8),
+        ),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
