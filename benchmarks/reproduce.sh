@@ -30,6 +30,7 @@ cpu() {
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow-long --budget-updates 500 --eval-every 250 --budget-minutes 40 --no-peers --no-progress --set env.grasp=hold --out runs/curriculum_hold_long_cpu
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow-long-recent --budget-updates 500 --eval-every 250 --budget-minutes 40 --no-peers --no-progress --set env.grasp=hold --out runs/curriculum_hold_recent_cpu
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow-long-own --budget-updates 500 --eval-every 250 --budget-minutes 40 --no-peers --no-progress --set env.grasp=hold --out runs/curriculum_hold_own_cpu
+  python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --out runs/rt_cpu128b
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --out runs/pickups_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --weld-solref 0.1 1 --out runs/pickups_soft_cpu.json
