@@ -444,6 +444,22 @@ _VARIANTS = (
             ("reset_threshold", 0.8),
         ),
     ),
+    # The forward phase over 200 updates instead of 50: on a CPU run of ``retimed`` the policy that
+    # had reached the retimed demo's start collided from it in every episode 50 updates after the
+    # starts had widened to the task's own.
+    (
+        "retimed-slow-forward",
+        (
+            ("reset_step", 8),
+            ("reset_window", 16),
+            ("reset_horizon", 200),
+            ("reset_pace", 1.0),
+            ("reset_fraction", 1.0),
+            ("policy_lr", 3e-4),
+            ("reset_memory", 20),
+            ("reset_forward", 200),
+        ),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
