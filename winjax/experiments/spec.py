@@ -368,6 +368,15 @@ _CURRICULUM = dict(
 # of the reverse phase at the frontier: at 0.9, the task's own 3000-step episodes hold about 40 % of the
 # envs at any time.
 _PACED = (("reset_pace", 0.1), ("reset_horizon", 300), ("reset_step", 160))
+_RETIMED = (
+    ("reset_step", 8),
+    ("reset_window", 16),
+    ("reset_horizon", 200),
+    ("reset_pace", 1.0),
+    ("reset_fraction", 1.0),
+    ("policy_lr", 3e-4),
+    ("reset_memory", 20),
+)
 _VARIANTS = (
     ("paced", _PACED),
     ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
@@ -415,51 +424,15 @@ _VARIANTS = (
     # For demonstrations retimed to the arm's speed (``demo_retime``: 200-330 steps instead of
     # 6,000-8,000): the frontier moves 8 steps at a time, demo starts spread over the 16 behind it,
     # and an episode gets 200 steps plus all of the demo's remaining ones.
-    (
-        "retimed",
-        (
-            ("reset_step", 8),
-            ("reset_window", 16),
-            ("reset_horizon", 200),
-            ("reset_pace", 1.0),
-            ("reset_fraction", 1.0),
-            ("policy_lr", 3e-4),
-            ("reset_memory", 20),
-        ),
-    ),
+    ("retimed", _RETIMED),
     # The frontier moves at a success rate of 0.8, not 0.5: at 0.5 it reached the retimed demo's
-    # start within 60-220 updates on a CPU run of demo 0, with episodes from there succeeding about
-    # half the time, and once the forward phase had ended the training episodes from the task's own
-    # starts succeeded for one seed of two.
-    (
-        "retimed-strict",
-        (
-            ("reset_step", 8),
-            ("reset_window", 16),
-            ("reset_horizon", 200),
-            ("reset_pace", 1.0),
-            ("reset_fraction", 1.0),
-            ("policy_lr", 3e-4),
-            ("reset_memory", 20),
-            ("reset_threshold", 0.8),
-        ),
-    ),
+    # start by update 51 and 221 on a CPU run of demo 0, with episodes from there succeeding about
+    # half the time, and no eval from the task's own starts installed.
+    ("retimed-strict", (*_RETIMED, ("reset_threshold", 0.8))),
     # The forward phase over 200 updates instead of 50: on a CPU run of ``retimed`` the policy that
     # had reached the retimed demo's start collided from it in every episode 50 updates after the
     # starts had widened to the task's own.
-    (
-        "retimed-slow-forward",
-        (
-            ("reset_step", 8),
-            ("reset_window", 16),
-            ("reset_horizon", 200),
-            ("reset_pace", 1.0),
-            ("reset_fraction", 1.0),
-            ("policy_lr", 3e-4),
-            ("reset_memory", 20),
-            ("reset_forward", 200),
-        ),
-    ),
+    ("retimed-slow-forward", (*_RETIMED, ("reset_forward", 200))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
