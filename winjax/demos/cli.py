@@ -174,16 +174,14 @@ def cmd_export(args) -> int:
 def cmd_retime(args) -> int:
     """A checked set replayed at the arm's speed (`winjax.demos.retime`) into a new .npz."""
     from winjax.demos.io import save_demos
-    from winjax.demos.loading import check_demos, replay_config, replay_env, require_usable
-    from winjax.demos.retime import retime
+    from winjax.demos.loading import check_demos, require_usable, retimed
 
     if not _is_npz(args.out):
         raise ValueError(f"--out {args.out}: demos retime writes a winjax .npz (a path ending in .npz)")
     env = _check_env()
     checked = check_demos(args.src, env)
     require_usable(checked)
-    demos = checked.demos
-    out, info = retime(replay_env(replay_config(demos, env.config.scene, args.src)), demos, args.max_action)
+    out, info = retimed(checked, env, args.max_action)
     path = save_demos(args.out, out)
     for e, (a, b, cap) in enumerate(
         zip(info.lengths_before, info.lengths_after, info.max_action, strict=True)

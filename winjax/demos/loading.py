@@ -260,6 +260,17 @@ def read_demo_set(path: str, env, strategies=()):
     return DemoSet(**{k: jnp.asarray(v) for k, v in arrays.items()})
 
 
+def retimed(checked: CheckedDemos, env, max_action: float):
+    """A checked, usable set (`check_demos`) replayed at up to ``max_action`` of the arm's speed limit
+    (`winjax.demos.retime.retime`) on the C MuJoCo env of its own task settings and ``env``'s scene:
+    ``(demos, RetimeInfo)``."""
+    from winjax.demos.retime import retime
+
+    source = checked.sources[0][0]
+    config = replay_config(checked.demos, env.config.scene, source)
+    return retime(replay_env(config), checked.demos, max_action)
+
+
 def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False, retime: float = 0.0):
     """Demonstrations for training: the learner's `winjax.ppo.demo.DemoSet` from a file or folder.
 
@@ -295,10 +306,7 @@ def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False, reti
     require_usable(checked)
     demos = checked.demos
     if retime:
-        from winjax.demos.retime import retime as retime_demos
-
-        source = checked.sources[0][0]
-        demos, _ = retime_demos(replay_env(replay_config(demos, env.config.scene, source)), demos, retime)
+        demos, _ = retimed(checked, env, retime)
     # The actions are fractions of the joints' speed limits: the same numbers must move the training
     # env's joints by as much as they moved the recording's.
     recorded = float(demos.metadata["env"].get("action_scale", 1.0))
@@ -332,4 +340,5 @@ __all__ = [
     "replay_config",
     "replay_env",
     "require_usable",
+    "retimed",
 ]
