@@ -264,11 +264,15 @@ def retimed(checked: CheckedDemos, env, max_action: float):
     """A checked, usable set (`check_demos`) replayed at up to ``max_action`` of the arm's speed limit
     (`winjax.demos.retime.retime`) on the C MuJoCo env of its own task settings and ``env``'s scene:
     ``(demos, RetimeInfo)``."""
+    import jax
+
     from winjax.demos.retime import retime
 
     source = checked.sources[0][0]
     config = replay_config(checked.demos, env.config.scene, source)
-    return retime(replay_env(config), checked.demos, max_action)
+    # The replay steps C MuJoCo, whose callbacks read their buffers on the host, also where a GPU is the default.
+    with jax.default_device(jax.devices("cpu")[0]):
+        return retime(replay_env(config), checked.demos, max_action)
 
 
 def load_demos(path: str, env, ppo, hp, *, allow_unvalidated: bool = False, retime: float = 0.0):
