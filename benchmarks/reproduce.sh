@@ -80,6 +80,7 @@ h200() {
   python -m winjax.cli bench convergence --preset paper-task-n-sweep --seeds 2 --budget-minutes 5.5 --out /root/out/nsweep --no-progress
   python -m winjax.cli bench convergence --preset paper-task-fidelity --out /root/out/fidelity --budget-minutes 5 --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow-long,recompute+dapg+reset@paced-all-slow-long-recent,recompute+dapg+reset@paced-all-slow-long-own --budget-minutes 6.5 --out /root/out/recent --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies paper,recompute+dapg+reset@retimed,recompute+dapg+reset@retimed-strict,recompute+dapg+reset@retimed-slow-forward --budget-minutes 6.5 --out /root/out/rt --no-progress
   python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 --out runs/train_mjx_warp_brax_h200.json
   python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 64 --out runs/tune_njmax64_shaped_h200.json
 }
