@@ -107,6 +107,26 @@ def test_rich_observations_of_demo_states_match_the_envs_own(bundled):
         rep.state(rich, len(rep.obs))
 
 
+def test_target_observations_of_demo_states_match_the_envs_own(bundled):
+    """``observation="targets"``: a demo state's servo targets are those the env holds there, from the
+    first state (the recorded start's) to the last."""
+    import dataclasses
+
+    from winjax.demos.preprocess import observations_for
+    from winjax.demos.recorder import initial_state
+    from winjax.demos.replay import replay
+
+    env = make_env(dataclasses.replace(bundled_env_config(), observation="targets"))
+    demos = bundled.select([1])
+    (rep,) = replay(env, demos)
+    n = len(demos.episode(0)["actions"])
+    mine = observations_for(env, demos, 0, np.arange(n + 1))
+    assert mine.shape == (n + 1, 28) == (n + 1, env.observation_size)
+    np.testing.assert_array_equal(mine[1:], rep.obs)
+    np.testing.assert_array_equal(mine[0], np.asarray(initial_state(env, demos.episode(0)).obs))
+    np.testing.assert_array_equal(mine[1:, 21:], demos.episode(0)["ctrl"])
+
+
 def test_make_bundled_regenerates_a_shipped_demo_as_its_manifest_promises(tmp_path):
     """Seed 5 (the shortest) regenerated on this machine keeps the manifest's cross-machine promise:
     integer arrays, lengths, key states and metadata exactly; states within 1e-9 (or one float32 ulp:

@@ -128,7 +128,8 @@ def episode_rows(
 def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
     """f32[K, env.observation_size]: the env's own observation of episode ``e``'s kept states.
 
-    For ``observation="paper"`` these are the stored 21 numbers. For ``"rich"`` the stored qpos,
+    For ``observation="paper"`` these are the stored 21 numbers, for ``"targets"`` those and the servo
+    targets in force (the stored ``init_ctrl`` and ``ctrl``). For ``"rich"`` the stored qpos,
     qvel and grasp state go through the env's own ``observe``, so demos and rollouts share one
     definition (the tool position is forward kinematics of the stored joint angles).
     """
@@ -136,10 +137,14 @@ def observations_for(env, demos: Demos, e: int, kept: np.ndarray) -> np.ndarray:
     kept = np.asarray(kept, np.int64)
     if env.config.observation == "paper":
         return states[kept]
+    ep = demos.episode(e)
+    if env.config.observation == "targets":
+        # The servo targets in force at state t are those commanded at step t - 1.
+        targets = np.concatenate([ep["init_ctrl"][None], ep["ctrl"]])[:, :7]
+        return np.concatenate([states[kept], targets[kept]], axis=1).astype(np.float32)
     from winjax.env.core import observe
     from winjax.physics import CState
 
-    ep = demos.episode(e)
     m, ids = env.scene.mj_model, env.scene.ids
     qvel = np.concatenate([ep["qvel"], ep["final_qvel"][None]])
     pickup = int(ep["key_states"][1])

@@ -41,7 +41,9 @@ class EnvConfig:
     # on a GPU: Warp re-captures whenever JAX hands it new buffer addresses); "WARP_STAGED" and
     # "WARP_STAGED_EX" copy through stable buffers instead; "JAX" and "NONE" as Warp documents them.
     warp_graph_mode: str | None = None
-    observation: str = "paper"  # "paper" (21 numbers) or "rich" (adds velocities and relative vectors)
+    # "paper" (21 numbers), "targets" (adds the 7 servo targets the actions move) or "rich" (adds
+    # velocities and relative vectors)
+    observation: str = "paper"
 
     max_steps: int = 3000  # episodes are truncated (bootstrapped) here
     action_scale: float = 1.0  # an action of 1 moves a joint at this fraction of its speed limit
@@ -94,8 +96,10 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.mjx_impl must be 'jax' or 'warp', got {self.mjx_impl!r}")
         if self.grasp not in GRASPS:
             raise ValueError(f"EnvConfig.grasp must be 'snap' or 'hold', got {self.grasp!r}")
-        if self.observation not in ("paper", "rich"):
-            raise ValueError(f"EnvConfig.observation must be 'paper' or 'rich', got {self.observation!r}")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(
+                f"EnvConfig.observation must be one of {', '.join(map(repr, OBSERVATIONS))}, got {self.observation!r}"
+            )
         if not isinstance(self.scene, SceneConfig):
             raise ValueError(f"EnvConfig.scene must be a SceneConfig, got {self.scene!r}")
 
@@ -123,6 +127,8 @@ class EnvConfig:
         base.update(overrides)
         return cls(**base)
 
+
+OBSERVATIONS = ("paper", "targets", "rich")
 
 _OPTIONAL_COUNT = Rule(integer=True, low=1, optional=True)
 

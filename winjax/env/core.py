@@ -100,7 +100,7 @@ class Env:
 
     @property
     def observation_size(self) -> int:
-        return 21 if self.config.observation == "paper" else 21 + 7 + 3 + 3 + 3 + 1
+        return {"paper": 21, "targets": 21 + 7, "rich": 21 + 7 + 3 + 3 + 3 + 1}[self.config.observation]
 
     @property
     def action_size(self) -> int:
@@ -200,12 +200,15 @@ def grip_pose(env: Env, phys) -> jax.Array:
 
 
 def observe(env: Env, phys) -> jax.Array:
-    """The observation of a physics state: the paper's 21 numbers (or the rich variant)."""
+    """The observation of a physics state: the paper's 21 numbers (or a variant, `EnvConfig.observation`)."""
     ids = env.scene.ids
     q = phys.qpos[jnp.array(ids.arm_qpos)]
     wq = phys.qpos[ids.window_qpos : ids.window_qpos + 7]
     tgt = jnp.concatenate([phys.mocap_pos[ids.target_mocap], phys.mocap_quat[ids.target_mocap]])
     obs = jnp.concatenate([q, wq, tgt])
+    if env.config.observation == "targets":
+        # The actions move the servo targets, not the joints: without them the arm's lag is hidden.
+        obs = jnp.concatenate([obs, phys.ctrl[: len(ids.arm_qpos)]])
     if env.config.observation == "rich":
         ee = tool_position(env, q)
         qd = phys.qvel[jnp.array(ids.arm_dof)]
