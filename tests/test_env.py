@@ -146,6 +146,36 @@ def test_rich_observation_tool_position_is_right_at_fresh_and_auto_reset_starts(
             np.testing.assert_allclose(obs[31:34], d.site_xpos[ids.grasp_site] - obs[28:31], atol=2e-5)
 
 
+def test_vary_target_moves_only_the_target_within_the_tasks_ranges(c_env):
+    """Scale 0 is the start as it is, bit for bit; scale 1 moves the target within the task's own
+    ranges around the start's, and nothing else."""
+    from winjax.env.core import draw_start
+
+    env, ids = c_env, c_env.scene.ids
+    start = draw_start(env, jax.random.key(0))
+    keys = jax.random.split(jax.random.key(1), 64)
+    vary = jax.jit(jax.vmap(env.vary_target, in_axes=(None, 0, None)))
+    same = vary(start, keys, 0.0)
+    for name in ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat"):
+        np.testing.assert_array_equal(np.asarray(getattr(same, name))[3], np.asarray(getattr(start, name)))
+    moved = vary(start, keys, 1.0)
+    shift = np.asarray(moved.mocap_pos[:, ids.target_mocap] - start.mocap_pos[ids.target_mocap])
+    assert np.abs(shift).max() <= env.config.target_xyz_range + 1e-6 and np.abs(shift).max() > 0.01
+    dots = np.abs(
+        np.asarray(moved.mocap_quat[:, ids.target_mocap]) @ np.asarray(start.mocap_quat[ids.target_mocap])
+    )
+    turn = 2.0 * np.arccos(np.clip(dots, 0.0, 1.0))
+    assert turn.max() <= env.config.target_yaw_range + 1e-3 and turn.max() > 0.02
+    np.testing.assert_array_equal(
+        np.asarray(moved.qpos), np.broadcast_to(np.asarray(start.qpos), moved.qpos.shape)
+    )
+    others = [i for i in range(start.mocap_pos.shape[0]) if i != ids.target_mocap]
+    np.testing.assert_array_equal(
+        np.asarray(moved.mocap_pos[:, others]),
+        np.broadcast_to(np.asarray(start.mocap_pos[others]), moved.mocap_pos[:, others].shape),
+    )
+
+
 def test_restart_where_puts_masked_envs_back_at_their_start():
     """The eval's parking: masked envs get the start's physics, step 0 and fresh flags; others keep all."""
     from winjax.env.core import restart_where

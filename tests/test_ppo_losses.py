@@ -19,6 +19,7 @@ from winjax.ppo import (
     update_obs_stats,
 )
 from winjax.ppo.losses import ppo_terms
+from winjax.ppo.normalize import ObsStats, obs_std
 
 # Two columns with the same numbers: column 0 terminates at t = 1, column 1 is truncated at t = 1.
 REWARD = [[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]]
@@ -154,6 +155,20 @@ def test_obs_stats_leave_out_nonfinite_rows():
     np.testing.assert_allclose(stats.var, [1.0, 4.0])
     z = normalize_obs(stats, jnp.array([4.0, 4.0]))
     np.testing.assert_allclose(z, [2.0, 0.0], rtol=1e-4)
+
+
+def test_std_floor_scales_a_feature_that_never_varied():
+    """A feature constant so far (the target's pose under one demonstration's starts): by default a
+    change of 2 cm is clipped at 10 standard deviations; with a floor of 0.01 it is 2."""
+    data = jnp.array([[0.5, 1.0], [0.5, 3.0]])
+    stats = update_obs_stats(init_obs_stats(2), data)
+    x = jnp.array([0.52, 2.0])
+    np.testing.assert_allclose(normalize_obs(stats, x), [10.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(normalize_obs(stats, x, floor=0.01), [2.0, 0.0], rtol=1e-3, atol=1e-6)
+    # The default divides by sqrt(var + 1e-8), bit for bit.
+    var = jnp.array([0.0, 1e-9, 0.3, 2.0], jnp.float32)
+    stats = ObsStats(count=jnp.float32(4.0), mean=jnp.zeros(4), m2=4.0 * var)
+    assert np.array_equal(np.asarray(obs_std(stats)), np.asarray(jnp.sqrt(stats.var + 1e-8)))
 
 
 def test_empty_stats_normalise_as_identity():

@@ -125,6 +125,22 @@ class Env:
         held = jnp.any(start.eq_active[jnp.array(self.scene.ids.weld_eqs)])
         return state_at(self, start, key, grasped=held)
 
+    def vary_target(self, start: StartState, key: jax.Array, scale: jax.Array) -> StartState:
+        """``start`` with the target's pose re-drawn as the task's starts draw it, around its own
+        and within ``scale`` times the task's ranges (0: ``start`` as it is). The target is a marker
+        nothing touches, so every state of a demonstration stays a state of the task with it moved;
+        the ``reset`` strategy varies its demo starts so (``reset_target_range``)."""
+        cfg, ids = self.config, self.scene.ids
+        k_xyz, k_yaw = jax.random.split(key)
+        scale = jnp.asarray(scale, jnp.float32)
+        shift = jax.random.uniform(k_xyz, (3,), jnp.float32, -1.0, 1.0) * scale * cfg.target_xyz_range
+        yaw = jax.random.uniform(k_yaw, (), jnp.float32, -1.0, 1.0) * scale * cfg.target_yaw_range
+        quat = geometry.quat_mul(geometry.yaw_quat(yaw), start.mocap_quat[ids.target_mocap])
+        return start.replace(
+            mocap_pos=start.mocap_pos.at[ids.target_mocap].add(shift),
+            mocap_quat=start.mocap_quat.at[ids.target_mocap].set(quat),
+        )
+
     def start_of(self, state: EnvState) -> StartState:
         """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
         grip under ``grasp="hold"``). The ``reset`` strategy keeps the agent's own pickups so."""

@@ -433,6 +433,13 @@ _VARIANTS = (
     # had reached the retimed demo's start collided from it in every episode 50 updates after the
     # starts had widened to the task's own.
     ("retimed-slow-forward", (*_RETIMED, ("reset_forward", 200))),
+    # Demo starts with the target's pose drawn as the task draws it, around the demonstration's: a
+    # policy trained from one demonstration's states never saw the target move, and from starts a
+    # centimetre or two off it did not even pick the window up.
+    ("retimed-target", (*_RETIMED, ("reset_target_range", 1.0))),
+    # And while the curriculum runs, the task's own starts get 500 steps instead of 3000, so that
+    # its failing episodes do not fill the forward phase's batches.
+    ("retimed-target-short", (*_RETIMED, ("reset_target_range", 1.0), ("reset_task_horizon", 500))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

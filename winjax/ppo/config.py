@@ -59,6 +59,9 @@ class PPOConfig:
             share; one extra forward and backward pass over the batch per update).
         adam_eps: Adam's epsilon.
         obs_clip: normalised observations are clipped to ``[-obs_clip, obs_clip]``.
+        obs_std_floor: the observation normaliser divides by ``sqrt(var + obs_std_floor^2)``: a feature
+            whose running variance is near 0 (the target's pose, while every episode starts from the
+            states of one demonstration) is scaled as if it varied by this much, not by ``1e-4``.
     """
 
     num_envs: int = 64
@@ -82,6 +85,7 @@ class PPOConfig:
     demo_diagnostics: bool = True
     adam_eps: float = 1e-5
     obs_clip: float = 10.0
+    obs_std_floor: float = 1e-4
 
     def __post_init__(self):
         if isinstance(self.demo_strategy, list):
@@ -176,4 +180,5 @@ PPO_RULES = {
     "critic_steps": SIZE,
     "adam_eps": POSITIVE,
     "obs_clip": POSITIVE,
+    "obs_std_floor": POSITIVE,
 }

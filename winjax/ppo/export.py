@@ -93,7 +93,7 @@ def numpy_arrays(networks: Networks, learner: LearnerState) -> dict[str, np.ndar
     (tanh, else clip to [-1, 1])."""
     stats = learner.obs_stats
     if networks.normalize:
-        mean, std, clip = stats.mean, obs_std(stats), networks.obs_clip
+        mean, std, clip = stats.mean, obs_std(stats, networks.obs_std_floor), networks.obs_clip
     else:
         mean, std, clip = jnp.zeros_like(stats.mean), jnp.ones_like(stats.mean), np.inf
     mlp = learner.params.policy["params"]["MLP_0"]

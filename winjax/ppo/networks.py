@@ -143,6 +143,7 @@ class Networks:
     normalize: bool
     squash: bool
     obs_clip: float
+    obs_std_floor: float = 1e-4
 
     def init(self, key: jax.Array, init_log_std: jax.Array) -> Params:
         """Initial parameters; the policy's log std is set to ``init_log_std`` (may be traced).
@@ -162,7 +163,7 @@ class Networks:
         return Params(policy=policy, value=self.value_net.init(key_value, dummy))
 
     def _input(self, stats: ObsStats, obs: jax.Array) -> jax.Array:
-        return normalize_obs(stats, obs, self.obs_clip) if self.normalize else obs
+        return normalize_obs(stats, obs, self.obs_clip, self.obs_std_floor) if self.normalize else obs
 
     def dist(self, policy_params: dict, stats: ObsStats, obs: jax.Array) -> ActionDist:
         """Action distribution for observations ``[..., obs]``."""
@@ -188,4 +189,5 @@ def make_networks(config: PPOConfig, obs_size: int, action_size: int) -> Network
         normalize=config.normalize_obs,
         squash=config.policy == "tanh",
         obs_clip=config.obs_clip,
+        obs_std_floor=config.obs_std_floor,
     )

@@ -10,7 +10,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-_VAR_EPS = 1e-8
+# The default floor of the scale `normalize_obs` divides by (sqrt(var + floor^2)): 1e-4, as var + 1e-8.
+STD_FLOOR = 1e-4
 
 
 @struct.dataclass
@@ -65,12 +66,14 @@ def update_obs_stats(stats: ObsStats, obs: jax.Array, weight: jax.Array | None =
     return ObsStats(count=n, mean=mean, m2=m2)
 
 
-def obs_std(stats: ObsStats) -> jax.Array:
-    """f32[obs_size]: the scale `normalize_obs` divides by, ``sqrt(var + 1e-8)`` (an exported policy's)."""
-    return jnp.sqrt(stats.var + _VAR_EPS)
+def obs_std(stats: ObsStats, floor: float = STD_FLOOR) -> jax.Array:
+    """f32[obs_size]: the scale `normalize_obs` divides by, ``sqrt(var + floor^2)`` (an exported policy's)."""
+    return jnp.sqrt(stats.var + floor * floor)
 
 
-def normalize_obs(stats: ObsStats, obs: jax.Array, clip: float = 10.0) -> jax.Array:
-    """Standardises observations (any leading shape) and clips them to ``[-clip, clip]``."""
-    z = (obs - stats.mean) * jax.lax.rsqrt(stats.var + _VAR_EPS)
+def normalize_obs(stats: ObsStats, obs: jax.Array, clip: float = 10.0, floor: float = STD_FLOOR) -> jax.Array:
+    """Standardises observations (any leading shape) by ``sqrt(var + floor^2)`` and clips them to
+    ``[-clip, clip]``. The floor keeps a feature that has not varied yet (the target's pose while every
+    episode starts from one demonstration's states) from turning a change of millimetres into ``clip``."""
+    z = (obs - stats.mean) * jax.lax.rsqrt(stats.var + floor * floor)
     return jnp.clip(z, -clip, clip)

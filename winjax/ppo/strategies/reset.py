@@ -93,6 +93,21 @@ class ResetHParams:
         "picked the window up, with its episode's clock, so that the carry is trained from the grips "
         "the agent makes. They do not count towards the frontier's success rate.",
     )
+    target_range: jax.Array = hparam(
+        0.0,
+        Rule(low=0.0),
+        "``reset``: demo-started episodes draw the target's pose around the demonstration's, within "
+        "this multiple of the task's own ranges (the env's ``vary_target``; 0: the demonstration's "
+        "pose). Every demonstration has one target pose, which the policy otherwise never sees vary "
+        "until the forward phase.",
+    )
+    task_horizon: jax.Array = hparam(
+        0,
+        Rule(integer=True, low=0, high=I32_MAX, note="0: the env's own max_steps"),
+        "``reset``: while the curriculum restarts episodes (p_k > 0), an episode from the task's own "
+        "start is truncated (and bootstrapped) after this many steps, so that in the forward phase the "
+        "task's failing 3000-step episodes do not fill the batch (0: the env's own ``max_steps``).",
+    )
     memory: jax.Array = hparam(
         0,
         I32_SIZE,
@@ -265,6 +280,11 @@ def demo_starts(
     window = hp.reset.judge_window
     judged = (window <= 0) | (indices - reset_start_index(demos, hp, back) <= window)
     starts = jax.tree.map(lambda x: x[hp.demo.index][indices], demos.starts)
+    if hasattr(env, "vary_target"):
+        # Its own fold, so that the starts' other keys stay as they are.
+        keys = jax.random.split(jax.random.fold_in(key, 3), num_envs)
+        varied = jax.vmap(env.vary_target, in_axes=(0, 0, None))(starts, keys, hp.reset.target_range)
+        starts = jax.tree.map(lambda v, s: jnp.where(hp.reset.target_range > 0, v, s), varied, starts)
     state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
     # Envs without a step limit of their own (the probes) keep their episodes as they are.
     max_steps = getattr(getattr(env, "config", None), "max_steps", None)
@@ -301,13 +321,33 @@ def _per_env(chosen: jax.Array, fresh: jax.Array, old: jax.Array) -> jax.Array:
     return jnp.where(mask, fresh.astype(old.dtype), old)
 
 
-def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None, own=None, keep=None):
+def task_start_step(env, hp: HParams, p: jax.Array) -> jax.Array | None:
+    """i32[]: the episode step an auto-reset to the task's own start begins at, ``max_steps -
+    reset_task_horizon`` while the curriculum restarts episodes (``p > 0``), else 0; None for an env
+    without a step limit (the probes)."""
+    max_steps = getattr(getattr(env, "config", None), "max_steps", None)
+    if max_steps is None:
+        return None
+    horizon = jnp.minimum(hp.reset.task_horizon, max_steps)
+    return jnp.where((p > 0) & (horizon > 0), max_steps - horizon, 0).astype(jnp.int32)
+
+
+def reset_hook(
+    start: EnvState,
+    p: jax.Array,
+    judged: jax.Array | None = None,
+    own=None,
+    keep=None,
+    task_step: jax.Array | None = None,
+):
     """The rollout's restart hook: each auto-reset becomes ``start`` with probability ``p``.
 
     ``start`` is one state for every env, or one per env (a leading ``[B]`` axis). ``judged``
     (bool[B]): the starts the frontier is judged by (None: all); ``own`` (bool[B]): the starts that are
     at the agent's own pickups (`own_starts`; never judged); ``keep``: the env's ``start_of`` over a
-    batch, with which the hook keeps each env's latest pickup in the carry's `OwnStarts`.
+    batch, with which the hook keeps each env's latest pickup in the carry's `OwnStarts`;
+    ``task_step``: the episode step the other auto-resets, those to the task's own start, begin at
+    (`task_start_step`; None: as the env reset them).
 
     Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
     ResetStats, key, held[B], OwnStarts or None)``; ``held``: the env's episode had picked the window
@@ -334,6 +374,8 @@ def reset_hook(start: EnvState, p: jax.Array, judged: jax.Array | None = None, o
             (nxt.physics, nxt.obs, nxt.step, nxt.task),
         )
         physics, obs, step, task = replaced
+        if task_step is not None:
+            step = jnp.where(done & ~chosen, task_step.astype(step.dtype), step)
         nxt = nxt.replace(physics=physics, obs=obs, step=step, task=task)
         # After the replacement: a demo start past the pickup begins its episode holding the window.
         flag = getattr(nxt.task, "picked_reward_given", None)
@@ -456,7 +498,7 @@ class Reset(Strategy):
         start, judged = demo_starts(ppo.env, ppo.demos, hp, reset.back, key_state, num_envs)
         p = reset_probability(hp, jnp.zeros((), jnp.int32), reset)
         everyone = env_state.replace(done=jnp.ones_like(env_state.done))
-        hook = reset_hook(start, p, judged)
+        hook = reset_hook(start, p, judged, task_step=task_start_step(ppo.env, hp, p))
         carry = (reset.from_demo, ResetStats.zeros(), key_hook, reset.held, reset.own)
         (from_demo, _, _, held, _), started = hook(carry, everyone)
         return started.replace(done=env_state.done), reset.replace(from_demo=from_demo, held=held)
@@ -474,7 +516,7 @@ class Reset(Strategy):
                 keep = jax.vmap(ppo.env.start_of)
             p = reset_probability(hp, update_idx, state)
             return Restart(
-                hook=reset_hook(start, p, judged, own, keep),
+                hook=reset_hook(start, p, judged, own, keep, task_start_step(ppo.env, hp, p)),
                 carry=(state.from_demo, ResetStats.zeros(), key_hook, state.held, state.own),
                 metrics={"reset/probability": p},
             )
