@@ -146,12 +146,13 @@ def test_rich_observation_tool_position_is_right_at_fresh_and_auto_reset_starts(
             np.testing.assert_allclose(obs[31:34], d.site_xpos[ids.grasp_site] - obs[28:31], atol=2e-5)
 
 
-def test_vary_target_moves_only_the_target_within_the_tasks_ranges(c_env):
+def test_vary_target_moves_only_the_target_within_the_tasks_ranges():
     """Scale 0 is the start as it is, bit for bit; scale 1 moves the target within the task's own
     ranges around the start's, and nothing else."""
     from winjax.env.core import draw_start
 
-    env, ids = c_env, c_env.scene.ids
+    env = make_env(EnvConfig(backend="c", nthread=1))
+    ids = env.scene.ids
     start = draw_start(env, jax.random.key(0))
     keys = jax.random.split(jax.random.key(1), 64)
     vary = jax.jit(jax.vmap(env.vary_target, in_axes=(None, 0, None)))
@@ -169,7 +170,7 @@ def test_vary_target_moves_only_the_target_within_the_tasks_ranges(c_env):
     np.testing.assert_array_equal(
         np.asarray(moved.qpos), np.broadcast_to(np.asarray(start.qpos), moved.qpos.shape)
     )
-    others = [i for i in range(start.mocap_pos.shape[0]) if i != ids.target_mocap]
+    others = np.array([i for i in range(start.mocap_pos.shape[0]) if i != ids.target_mocap])
     np.testing.assert_array_equal(
         np.asarray(moved.mocap_pos[:, others]),
         np.broadcast_to(np.asarray(start.mocap_pos[others]), moved.mocap_pos[:, others].shape),

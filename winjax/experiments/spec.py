@@ -437,9 +437,6 @@ _VARIANTS = (
     # policy trained from one demonstration's states never saw the target move, and from starts a
     # centimetre or two off it did not even pick the window up.
     ("retimed-target", (*_RETIMED, ("reset_target_range", 1.0))),
-    # And while the curriculum runs, the task's own starts get 500 steps instead of 3000, so that
-    # its failing episodes do not fill the forward phase's batches.
-    ("retimed-target-short", (*_RETIMED, ("reset_target_range", 1.0), ("reset_task_horizon", 500))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
