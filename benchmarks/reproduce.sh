@@ -33,6 +33,7 @@ cpu() {
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --out runs/rt_cpu128b
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-strict --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --out runs/rt_strict
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-slow-forward --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --out runs/rt_fwd
+  python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --set env.observation=targets --out runs/rt_targets
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --out runs/pickups_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --weld-solref 0.1 1 --out runs/pickups_soft_cpu.json
@@ -81,6 +82,7 @@ h200() {
   python -m winjax.cli bench convergence --preset paper-task-fidelity --out /root/out/fidelity --budget-minutes 5 --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow-long,recompute+dapg+reset@paced-all-slow-long-recent,recompute+dapg+reset@paced-all-slow-long-own --budget-minutes 6.5 --out /root/out/recent --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies paper,recompute+dapg+reset@retimed,recompute+dapg+reset@retimed-strict,recompute+dapg+reset@retimed-slow-forward --budget-minutes 6.5 --out /root/out/rt --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 5 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target --budget-minutes 5 --out /root/out/tgt --no-progress
   python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 --out runs/train_mjx_warp_brax_h200.json
   python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 64 --out runs/tune_njmax64_shaped_h200.json
 }

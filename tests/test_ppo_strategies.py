@@ -301,6 +301,52 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     np.testing.assert_array_equal(judged_from_demo, [True, True, False])
 
 
+def test_task_starts_get_their_horizon_only_while_the_curriculum_restarts_episodes():
+    """``reset_task_horizon``: the auto-resets the curriculum does not take begin that many steps before
+    the env's limit while p_k > 0; at p_k = 0 (M1, or after the forward phase) and at 0 they begin at 0."""
+    from types import SimpleNamespace
+
+    env = SimpleNamespace(config=SimpleNamespace(max_steps=50))
+    at = lambda p, **hp: int(D.task_start_step(env, HParams.create(**hp), jnp.float32(p)))  # noqa: E731
+    assert at(0.5, reset_task_horizon=10) == 40 and at(1e-3, reset_task_horizon=80) == 0
+    assert at(0.0, reset_task_horizon=10) == 0 and at(0.5) == 0
+    assert D.task_start_step(SimpleNamespace(), HParams.create(), jnp.float32(1.0)) is None  # the probes
+
+    bank = P.ProbeBank((P.ConstantRewardProbe(),))
+    states = jax.vmap(bank.reset)(jax.random.split(jax.random.key(0), 4))
+    nxt = states.replace(done=jnp.array([True, False, True, True]), step=jnp.array([0, 7, 0, 0]))
+    start = bank.start_from(
+        P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
+    )
+    carry = (jnp.zeros(4, bool), D.ResetStats.zeros(), jax.random.key(3), jnp.zeros(4, bool), None)
+    (_, stats, _, _, _), out = D.reset_hook(start, jnp.float32(0.5), task_step=jnp.int32(40))(carry, nxt)
+    chosen = np.asarray(out.obs[:, 0]) == 7.0
+    assert 0 < int(stats.starts) == chosen.sum() < 3  # this key takes some of the three, not all
+    np.testing.assert_array_equal(out.step, np.where(chosen, 2, np.where(np.asarray(nxt.done), 40, 7)))
+
+
+def test_demo_starts_draw_the_target_as_the_task_does(window):
+    """``reset_target_range``: the demo starts' targets move within the task's ranges, nothing else does;
+    at 0 the starts are the demonstration's, bit for bit."""
+    env, _, demo_set = window
+    ids, cfg = env.scene.ids, env.config
+    fixed, _ = D.demo_starts(env, demo_set, HParams.create(), jnp.int32(3), jax.random.key(0), 16)
+    moved, _ = D.demo_starts(
+        env, demo_set, HParams.create(reset_target_range=1.0), jnp.int32(3), jax.random.key(0), 16
+    )
+    index = D.demo_start_indices(
+        demo_set, HParams.create(), jnp.int32(3), jax.random.split(jax.random.key(0))[0], 16
+    )
+    stored = jax.tree.map(lambda x: x[0][index], demo_set.starts)
+    np.testing.assert_array_equal(fixed.physics.mocap_pos, stored.mocap_pos)
+    np.testing.assert_array_equal(moved.physics.qpos, fixed.physics.qpos)
+    shift = np.asarray(moved.physics.mocap_pos - fixed.physics.mocap_pos)
+    assert np.abs(shift[:, ids.target_mocap]).max() <= cfg.target_xyz_range + 1e-6
+    assert len({tuple(np.round(r, 6)) for r in shift[:, ids.target_mocap]}) == 16
+    np.testing.assert_array_equal(np.delete(shift, ids.target_mocap, axis=1), 0.0)
+    np.testing.assert_array_equal(moved.obs[:, 14:17], moved.physics.mocap_pos[:, ids.target_mocap])
+
+
 def test_reset_hook_counts_the_ended_episodes_that_had_picked_up():
     from flax import struct
 

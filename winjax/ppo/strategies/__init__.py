@@ -34,6 +34,7 @@ from winjax.ppo.strategies.reset import (
     reset_hook,
     reset_probability,
     reset_start_index,
+    task_start_step,
 )
 from winjax.ppo.strategies.sil import Sil, episode_success, sil_terms
 from winjax.ppo.strategies.slot import (
@@ -159,5 +160,6 @@ __all__ = [
     "reset_start_index",
     "sample_slot",
     "sil_terms",
+    "task_start_step",
     "union_strategy",
 ]
