@@ -143,7 +143,7 @@ class Networks:
     normalize: bool
     squash: bool
     obs_clip: float
-    obs_std_floor: float = 1e-4
+    obs_std_floor: float
 
     def init(self, key: jax.Array, init_log_std: jax.Array) -> Params:
         """Initial parameters; the policy's log std is set to ``init_log_std`` (may be traced).

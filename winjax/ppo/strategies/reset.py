@@ -270,6 +270,11 @@ def demo_start_state(
     return demo_starts(env, demos, hp, back, key, num_envs)[0]
 
 
+def _max_steps(env) -> int | None:
+    """The env's episode step limit; None for an env without one (the probes)."""
+    return getattr(getattr(env, "config", None), "max_steps", None)
+
+
 def demo_starts(
     env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
 ) -> tuple[EnvState, jax.Array]:
@@ -281,13 +286,12 @@ def demo_starts(
     judged = (window <= 0) | (indices - reset_start_index(demos, hp, back) <= window)
     starts = jax.tree.map(lambda x: x[hp.demo.index][indices], demos.starts)
     if hasattr(env, "vary_target"):
-        # Its own fold, so that the starts' other keys stay as they are.
+        # Its own fold, so that the starts' other keys stay as they are; at range 0 it is the identity.
         keys = jax.random.split(jax.random.fold_in(key, 3), num_envs)
-        varied = jax.vmap(env.vary_target, in_axes=(0, 0, None))(starts, keys, hp.reset.target_range)
-        starts = jax.tree.map(lambda v, s: jnp.where(hp.reset.target_range > 0, v, s), varied, starts)
+        starts = jax.vmap(env.vary_target, in_axes=(0, 0, None))(starts, keys, hp.reset.target_range)
     state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
     # Envs without a step limit of their own (the probes) keep their episodes as they are.
-    max_steps = getattr(getattr(env, "config", None), "max_steps", None)
+    max_steps = _max_steps(env)
     if max_steps is None:
         return state, judged
     remaining = (last_start(demos, hp) - indices).astype(jnp.float32)
@@ -325,7 +329,7 @@ def task_start_step(env, hp: HParams, p: jax.Array) -> jax.Array | None:
     """i32[]: the episode step an auto-reset to the task's own start begins at, ``max_steps -
     reset_task_horizon`` while the curriculum restarts episodes (``p > 0``), else 0; None for an env
     without a step limit (the probes)."""
-    max_steps = getattr(getattr(env, "config", None), "max_steps", None)
+    max_steps = _max_steps(env)
     if max_steps is None:
         return None
     horizon = jnp.minimum(hp.reset.task_horizon, max_steps)
