@@ -437,6 +437,15 @@ _VARIANTS = (
     # policy trained from one demonstration's states never saw the target move, and from starts a
     # centimetre or two off it did not even pick the window up.
     ("retimed-target", (*_RETIMED, ("reset_target_range", 1.0))),
+    # On an H200 run of ``retimed-target`` the frontier of most demonstrations stood 90-99 % back from
+    # update 80 on, success from it about 0.05: its episodes timed out (70-90 %) though 50-80 % had
+    # picked the window up. Three answers, one each: a quarter of the curriculum's starts at the
+    # agent's own pickups (the carry from the agent's own grips), 500 steps on top of the demo's
+    # remaining ones instead of 200 (the timeouts), an entropy bonus (the policy's standard deviation
+    # fell from 0.61 to 0.26 meanwhile).
+    ("retimed-target-own", (*_RETIMED, ("reset_target_range", 1.0), ("reset_own", 0.25))),
+    ("retimed-target-long", (*_RETIMED, ("reset_target_range", 1.0), ("reset_horizon", 500))),
+    ("retimed-target-ent", (*_RETIMED, ("reset_target_range", 1.0), ("ent_coef", 0.005))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
