@@ -116,7 +116,7 @@ def demo_diagnostics(w: dict) -> dict:
             d = out.setdefault(setting.name, {k: [] for k in _DEMO_KEYS} | {"update": []})
             d["update"].append(r["update"])
             for k in _DEMO_KEYS:
-                d[k].append(r.get(k))
+                d[k].append(_digits(r.get(k)))
     # A strategy that puts no demo rows in the batch (``reset`` alone) records zeros: nothing to show.
     return {name: d for name, d in out.items() if any(v for k in _DEMO_KEYS for v in d[k])}
 
@@ -191,10 +191,12 @@ def curriculum(w: dict) -> dict:
             for k in ("policy_std", "approx_kl", "episode_return"):
                 vals = [r[k] for r in rs if r.get(k) is not None]
                 d[k].append(float(np.median(vals)) if vals else None)
-        # Shares and fractions of a few hundred episodes or demo steps: six digits say all they can.
+        # Shares and fractions of a few hundred episodes or demo steps: four digits say all they can.
         out[name] = {k: [_digits(v) for v in vs] if isinstance(vs, list) else vs for k, vs in d.items()}
     return out
 
 
 def _digits(v):
-    return float(f"{v:.6g}") if isinstance(v, float) else v
+    """``v`` to the four significant digits the per-update diagnostics are kept at: statistics of a
+    few hundred episodes or a batch's rows, which are stored for every update of every agent."""
+    return float(f"{v:.4g}") if isinstance(v, float | np.floating) else v
