@@ -177,6 +177,34 @@ def test_vary_target_moves_only_the_target_within_the_tasks_ranges():
     )
 
 
+def test_vary_window_moves_only_a_resting_window_within_the_tasks_ranges():
+    """Scale 0 is the start as it is, bit for bit; scale 1 moves a resting window's xy and yaw within
+    the task's own ranges around the start's and nothing else; a start that holds it stays as it is."""
+    from winjax.env.core import draw_start
+
+    env = make_env(EnvConfig(backend="c", nthread=1))
+    ids, at = env.scene.ids, env.scene.ids.window_qpos
+    start = draw_start(env, jax.random.key(0))
+    keys = jax.random.split(jax.random.key(1), 64)
+    vary = jax.jit(jax.vmap(env.vary_window, in_axes=(None, 0, None)))
+    fields = ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat")
+    same = vary(start, keys, 0.0)
+    for name in fields:
+        np.testing.assert_array_equal(np.asarray(getattr(same, name))[3], np.asarray(getattr(start, name)))
+    moved = vary(start, keys, 1.0)
+    q0, q = np.asarray(start.qpos), np.asarray(moved.qpos)
+    shift = q[:, at : at + 3] - q0[at : at + 3]
+    assert np.abs(shift[:, :2]).max() <= env.config.window_xy_range + 1e-6
+    assert np.abs(shift[:, :2]).max() > 0.01 and np.abs(shift[:, 2]).max() == 0.0
+    dots = np.abs(q[:, at + 3 : at + 7] @ q0[at + 3 : at + 7])
+    turn = 2.0 * np.arccos(np.clip(dots, 0.0, 1.0))
+    assert turn.max() <= env.config.window_yaw_range + 1e-3 and turn.max() > 0.02
+    others = np.setdiff1d(np.arange(q0.shape[0]), np.arange(at, at + 7))
+    np.testing.assert_array_equal(q[:, others], np.broadcast_to(q0[others], (64, others.size)))
+    held = start.replace(eq_active=start.eq_active.at[ids.weld_eqs[0]].set(True))
+    np.testing.assert_array_equal(np.asarray(vary(held, keys, 1.0).qpos)[5], q0)
+
+
 def test_restart_where_puts_masked_envs_back_at_their_start():
     """The eval's parking: masked envs get the start's physics, step 0 and fresh flags; others keep all."""
     from winjax.env.core import restart_where

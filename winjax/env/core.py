@@ -141,6 +141,23 @@ class Env:
             mocap_quat=start.mocap_quat.at[ids.target_mocap].set(quat),
         )
 
+    def vary_window(self, start: StartState, key: jax.Array, scale: jax.Array) -> StartState:
+        """``start`` with the window's pose re-drawn as the task's starts draw it, around its own and
+        within ``scale`` times the task's ranges (0, or a start that holds the window: ``start`` as
+        it is). Before the pickup the panel rests on the ground more than the pickup radius from the
+        tool, so the shift of a few centimetres keeps it a state of the task; the ``reset`` strategy
+        varies its demo starts so (``reset_panel_range``)."""
+        cfg, ids = self.config, self.scene.ids
+        k_xy, k_yaw = jax.random.split(key)
+        held = jnp.any(start.eq_active[jnp.array(ids.weld_eqs)])
+        scale = jnp.where(held, 0.0, jnp.asarray(scale, jnp.float32))
+        shift = jax.random.uniform(k_xy, (2,), jnp.float32, -1.0, 1.0) * scale * cfg.window_xy_range
+        yaw = jax.random.uniform(k_yaw, (), jnp.float32, -1.0, 1.0) * scale * cfg.window_yaw_range
+        at = ids.window_qpos
+        quat = geometry.quat_mul(geometry.yaw_quat(yaw), start.qpos[at + 3 : at + 7])
+        qpos = start.qpos.at[at : at + 2].add(shift).at[at + 3 : at + 7].set(quat)
+        return start.replace(qpos=jnp.where(held | (scale == 0), start.qpos, qpos))
+
     def start_of(self, state: EnvState) -> StartState:
         """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
         grip under ``grasp="hold"``). The ``reset`` strategy keeps the agent's own pickups so."""

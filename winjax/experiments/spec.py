@@ -446,6 +446,10 @@ _VARIANTS = (
     ("retimed-target-own", (*_RETIMED, ("reset_target_range", 1.0), ("reset_own", 0.25))),
     ("retimed-target-long", (*_RETIMED, ("reset_target_range", 1.0), ("reset_horizon", 500))),
     ("retimed-target-ent", (*_RETIMED, ("reset_target_range", 1.0), ("ent_coef", 0.005))),
+    # The window panel's pose drawn too, at the demo starts before the pickup: from a demonstration's
+    # start a ``retimed`` policy picked the window up 23 times in 32 with the panel moved as the task
+    # moves it, and 32 in 32 with it where the demonstration had it.
+    ("retimed-target-panel", (*_RETIMED, ("reset_target_range", 1.0), ("reset_panel_range", 1.0))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

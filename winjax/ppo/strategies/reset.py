@@ -101,6 +101,13 @@ class ResetHParams:
         "pose). Every demonstration has one target pose, which the policy otherwise never sees vary "
         "until the forward phase.",
     )
+    panel_range: jax.Array = hparam(
+        0.0,
+        Rule(low=0.0),
+        "``reset``: demo starts before the pickup draw the window panel's pose around the "
+        "demonstration's, within this multiple of the task's own ranges (the env's ``vary_window``; 0: "
+        "the demonstration's pose), so that the approach is learned for more than one place of it.",
+    )
     task_horizon: jax.Array = hparam(
         0,
         Rule(integer=True, low=0, high=I32_MAX, note="0: the env's own max_steps"),
@@ -289,6 +296,9 @@ def demo_starts(
         # Its own fold, so that the starts' other keys stay as they are; at range 0 it is the identity.
         keys = jax.random.split(jax.random.fold_in(key, 3), num_envs)
         starts = jax.vmap(env.vary_target, in_axes=(0, 0, None))(starts, keys, hp.reset.target_range)
+    if hasattr(env, "vary_window"):
+        keys = jax.random.split(jax.random.fold_in(key, 4), num_envs)
+        starts = jax.vmap(env.vary_window, in_axes=(0, 0, None))(starts, keys, hp.reset.panel_range)
     state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
     # Envs without a step limit of their own (the probes) keep their episodes as they are.
     max_steps = _max_steps(env)
