@@ -439,13 +439,11 @@ _VARIANTS = (
     ("retimed-target", (*_RETIMED, ("reset_target_range", 1.0))),
     # On an H200 run of ``retimed-target`` the frontier of most demonstrations stood 90-99 % back from
     # update 80 on, success from it about 0.05: its episodes timed out (70-90 %) though 50-80 % had
-    # picked the window up. Three answers, one each: a quarter of the curriculum's starts at the
-    # agent's own pickups (the carry from the agent's own grips), 500 steps on top of the demo's
-    # remaining ones instead of 200 (the timeouts), an entropy bonus (the policy's standard deviation
-    # fell from 0.61 to 0.26 meanwhile).
+    # picked the window up. Two answers, one each: a quarter of the curriculum's starts at the
+    # agent's own pickups (the carry from the agent's own grips), and 500 steps on top of the demo's
+    # remaining ones instead of 200 (the timeouts).
     ("retimed-target-own", (*_RETIMED, ("reset_target_range", 1.0), ("reset_own", 0.25))),
     ("retimed-target-long", (*_RETIMED, ("reset_target_range", 1.0), ("reset_horizon", 500))),
-    ("retimed-target-ent", (*_RETIMED, ("reset_target_range", 1.0), ("ent_coef", 0.005))),
     # The window panel's pose drawn too, at the demo starts before the pickup: from a demonstration's
     # start a ``retimed`` policy picked the window up 23 times in 32 with the panel moved as the task
     # moves it, and 32 in 32 with it where the demonstration had it.
