@@ -448,6 +448,14 @@ _VARIANTS = (
     # start a ``retimed`` policy picked the window up 23 times in 32 with the panel moved as the task
     # moves it, and 32 in 32 with it where the demonstration had it.
     ("retimed-target-panel", (*_RETIMED, ("reset_target_range", 1.0), ("reset_panel_range", 1.0))),
+    # Demo starts spread over the whole demonstration behind the frontier, the frontier judged by those
+    # within 16 steps of it: on a CPU run of the variants above (demonstration 0) success from the
+    # frontier fell from about 0.35 to 0 while it stood still, as if what comes after it, no longer
+    # started at, was forgotten.
+    (
+        "retimed-target-wide",
+        (*_RETIMED, ("reset_target_range", 1.0), ("reset_window", 10000), ("reset_judge_window", 16)),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
