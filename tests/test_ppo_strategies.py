@@ -192,6 +192,22 @@ def test_reset_starts_spread_over_the_window():
     assert starts(1, 10) == {0, 1}
 
 
+def test_a_window_wider_than_the_rest_of_the_demo_spreads_its_starts_evenly():
+    """Starts from a window past the demo's end are uniform over the steps left, not piled on the last
+    state; where the window fits, the draws are those of the unclipped window, key for key."""
+    demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.arange(6.0)[None])
+    key = jax.random.key(3)
+
+    def draw(window, back, n=4000):
+        hp = HParams.create(reset_window=window)
+        return np.asarray(D.demo_start_indices(demos, hp, jnp.int32(back), key, num_envs=n)).astype(int)
+
+    counts = np.bincount(draw(10000, 3), minlength=6)
+    assert counts[:2].sum() == 0 and counts[2:].min() > 800  # 4 steps left: about 1000 each
+    fits = draw(2, 5)
+    np.testing.assert_array_equal(fits, np.asarray(jax.random.randint(key, (4000,), 0, 3)))
+
+
 def test_frontier_by_motion_skips_where_nothing_moves():
     """With ``reset_by_motion`` the frontier steps along the demo's motion: a stretch where the person
     holds still is crossed in one move."""

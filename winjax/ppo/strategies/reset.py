@@ -45,9 +45,9 @@ class ResetHParams:
     window: jax.Array = hparam(
         0,
         I32_SIZE,
-        "``reset``: each demo-started env begins at its own demo step, uniform in ``[start, start + "
-        "reset_window]`` (clipped to the demo), so a rollout's demo starts spread over the part of the "
-        "demo already learned; 0: all begin at the start.",
+        "``reset``: each demo-started env begins at its own demo step, uniform from the frontier to "
+        "``reset_window`` steps after it or the demo's last start, whichever is nearer, so a rollout's "
+        "demo starts spread over the part of the demo already learned; 0: all begin at the frontier.",
     )
     judge_window: jax.Array = hparam(
         0,
@@ -258,10 +258,15 @@ def reset_start_index(demos: DemoSet, hp: HParams, back: jax.Array) -> jax.Array
 def demo_start_indices(
     demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
 ) -> jax.Array:
-    """i32[num_envs]: the demo steps episodes start from: each ``U{0..reset_window}`` demo steps after
-    the frontier (clipped to the demo's last start)."""
-    offsets = jax.random.randint(key, (num_envs,), 0, jnp.maximum(hp.reset.window, 0) + 1)
-    return jnp.minimum(reset_start_index(demos, hp, back) + offsets, last_start(demos, hp))
+    """i32[num_envs]: the demo steps episodes start from: each ``U{0..w}`` demo steps after the
+    frontier, ``w`` the smaller of ``reset_window`` and the steps left to the demo's last start.
+
+    Uniform over what is left rather than clipped to the last start: a window wider than the rest of
+    the demo would otherwise put nearly every start at the last state. Where the window fits, the
+    draws are those of ``U{0..reset_window}``, key for key."""
+    frontier, last = reset_start_index(demos, hp, back), last_start(demos, hp)
+    span = jnp.minimum(jnp.maximum(hp.reset.window, 0), last - frontier)
+    return frontier + jax.random.randint(key, (num_envs,), 0, span + 1)
 
 
 def demo_start_state(
