@@ -34,6 +34,7 @@ cpu() {
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-strict --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --out runs/rt_strict
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-slow-forward --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --out runs/rt_fwd
   python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed --budget-updates 500 --eval-every 100 --budget-minutes 40 --no-peers --no-progress --set env.observation=targets --out runs/rt_targets
+  python -m winjax.cli bench convergence --preset paper-task-strategies --backend c --demos 0 --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target,recompute+dapg+reset@retimed-target-own,recompute+dapg+reset@retimed-target-long,recompute+dapg+reset@retimed-target-panel --budget-updates 400 --eval-every 100 --budget-minutes 45 --no-peers --no-progress --out runs/arms_cpu
   python -m winjax.bench.soak --num-envs 64 --updates 2000 --out runs/soak_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --out runs/pickups_cpu.json
   python -m winjax.bench.pickups --sigma 0.3 --back 300 --after 60 --envs 64 --weld-solref 0.1 1 --out runs/pickups_soft_cpu.json
