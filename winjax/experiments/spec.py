@@ -456,6 +456,18 @@ _VARIANTS = (
         "retimed-target-wide",
         (*_RETIMED, ("reset_target_range", 1.0), ("reset_window", 10000), ("reset_judge_window", 16)),
     ),
+    # With the spread starts half of the stalled frontier's episodes still timed out (CPU, demonstration
+    # 0): 500 steps on top of the demonstration's own instead of 200.
+    (
+        "retimed-target-wide-long",
+        (
+            *_RETIMED,
+            ("reset_target_range", 1.0),
+            ("reset_window", 10000),
+            ("reset_judge_window", 16),
+            ("reset_horizon", 500),
+        ),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
