@@ -131,10 +131,7 @@ class Env:
         nothing touches, so every state of a demonstration stays a state of the task with it moved;
         the ``reset`` strategy varies its demo starts so (``reset_target_range``)."""
         cfg, ids = self.config, self.scene.ids
-        k_xyz, k_yaw = jax.random.split(key)
-        scale = jnp.asarray(scale, jnp.float32)
-        shift = jax.random.uniform(k_xyz, (3,), jnp.float32, -1.0, 1.0) * scale * cfg.target_xyz_range
-        yaw = jax.random.uniform(k_yaw, (), jnp.float32, -1.0, 1.0) * scale * cfg.target_yaw_range
+        shift, yaw = _pose_jitter(key, 3, scale, cfg.target_xyz_range, cfg.target_yaw_range)
         quat = geometry.quat_mul(geometry.yaw_quat(yaw), start.mocap_quat[ids.target_mocap])
         return start.replace(
             mocap_pos=start.mocap_pos.at[ids.target_mocap].add(shift),
@@ -148,20 +145,28 @@ class Env:
         tool, so the shift of a few centimetres keeps it a state of the task; the ``reset`` strategy
         varies its demo starts so (``reset_panel_range``)."""
         cfg, ids = self.config, self.scene.ids
-        k_xy, k_yaw = jax.random.split(key)
         held = jnp.any(start.eq_active[jnp.array(ids.weld_eqs)])
-        scale = jnp.where(held, 0.0, jnp.asarray(scale, jnp.float32))
-        shift = jax.random.uniform(k_xy, (2,), jnp.float32, -1.0, 1.0) * scale * cfg.window_xy_range
-        yaw = jax.random.uniform(k_yaw, (), jnp.float32, -1.0, 1.0) * scale * cfg.window_yaw_range
+        scale = jnp.where(held, 0.0, scale)
+        shift, yaw = _pose_jitter(key, 2, scale, cfg.window_xy_range, cfg.window_yaw_range)
         at = ids.window_qpos
         quat = geometry.quat_mul(geometry.yaw_quat(yaw), start.qpos[at + 3 : at + 7])
-        qpos = start.qpos.at[at : at + 2].add(shift).at[at + 3 : at + 7].set(quat)
-        return start.replace(qpos=jnp.where(held | (scale == 0), start.qpos, qpos))
+        # At scale 0 (or held) the shift is 0 and the turn the identity: the start as it is, exactly.
+        return start.replace(qpos=start.qpos.at[at : at + 2].add(shift).at[at + 3 : at + 7].set(quat))
 
     def start_of(self, state: EnvState) -> StartState:
         """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
         grip under ``grasp="hold"``). The ``reset`` strategy keeps the agent's own pickups so."""
         return StartState(**{f: getattr(state.physics, f) for f in PHYSICS_FIELDS}, grip=state.task.grip)
+
+
+def _pose_jitter(key: jax.Array, dims: int, scale, pos_range: float, yaw_range: float):
+    """A shift of ``dims`` position coordinates and a yaw, each uniform in ``scale`` times its range
+    (``Env.vary_target``, ``Env.vary_window``)."""
+    k_pos, k_yaw = jax.random.split(key)
+    scale = jnp.asarray(scale, jnp.float32)
+    shift = jax.random.uniform(k_pos, (dims,), jnp.float32, -1.0, 1.0) * scale * pos_range
+    yaw = jax.random.uniform(k_yaw, (), jnp.float32, -1.0, 1.0) * scale * yaw_range
+    return shift, yaw
 
 
 def make_env(config: EnvConfig | None = None) -> Env:

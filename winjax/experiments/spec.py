@@ -377,6 +377,9 @@ _RETIMED = (
     ("policy_lr", 3e-4),
     ("reset_memory", 20),
 )
+_RETIMED_TARGET = (*_RETIMED, ("reset_target_range", 1.0))
+# Demo starts over the whole demonstration behind the frontier, which is judged by those near it.
+_SPREAD = (("reset_window", 10000), ("reset_judge_window", 16))
 _VARIANTS = (
     ("paced", _PACED),
     ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
@@ -436,38 +439,26 @@ _VARIANTS = (
     # Demo starts with the target's pose drawn as the task draws it, around the demonstration's: a
     # policy trained from one demonstration's states never saw the target move, and from starts a
     # centimetre or two off it did not even pick the window up.
-    ("retimed-target", (*_RETIMED, ("reset_target_range", 1.0))),
+    ("retimed-target", _RETIMED_TARGET),
     # On an H200 run of ``retimed-target`` the frontier of most demonstrations stood 90-99 % back from
     # update 80 on, success from it about 0.05: its episodes timed out (70-90 %) though 50-80 % had
     # picked the window up. Two answers, one each: a quarter of the curriculum's starts at the
     # agent's own pickups (the carry from the agent's own grips), and 500 steps on top of the demo's
     # remaining ones instead of 200 (the timeouts).
-    ("retimed-target-own", (*_RETIMED, ("reset_target_range", 1.0), ("reset_own", 0.25))),
-    ("retimed-target-long", (*_RETIMED, ("reset_target_range", 1.0), ("reset_horizon", 500))),
+    ("retimed-target-own", (*_RETIMED_TARGET, ("reset_own", 0.25))),
+    ("retimed-target-long", (*_RETIMED_TARGET, ("reset_horizon", 500))),
     # The window panel's pose drawn too, at the demo starts before the pickup: from a demonstration's
     # start a ``retimed`` policy picked the window up 23 times in 32 with the panel moved as the task
     # moves it, and 32 in 32 with it where the demonstration had it.
-    ("retimed-target-panel", (*_RETIMED, ("reset_target_range", 1.0), ("reset_panel_range", 1.0))),
+    ("retimed-target-panel", (*_RETIMED_TARGET, ("reset_panel_range", 1.0))),
     # Demo starts spread over the whole demonstration behind the frontier, the frontier judged by those
     # within 16 steps of it: on a CPU run of the variants above (demonstration 0) success from the
     # frontier fell from about 0.35 to 0 while it stood still, as if what comes after it, no longer
     # started at, was forgotten.
-    (
-        "retimed-target-wide",
-        (*_RETIMED, ("reset_target_range", 1.0), ("reset_window", 10000), ("reset_judge_window", 16)),
-    ),
+    ("retimed-target-wide", (*_RETIMED_TARGET, *_SPREAD)),
     # With the spread starts half of the stalled frontier's episodes still timed out (CPU, demonstration
     # 0): 500 steps on top of the demonstration's own instead of 200.
-    (
-        "retimed-target-wide-long",
-        (
-            *_RETIMED,
-            ("reset_target_range", 1.0),
-            ("reset_window", 10000),
-            ("reset_judge_window", 16),
-            ("reset_horizon", 500),
-        ),
-    ),
+    ("retimed-target-wide-long", (*_RETIMED_TARGET, *_SPREAD, ("reset_horizon", 500))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
