@@ -178,6 +178,34 @@ def test_reset_schedule_and_curriculum():
     assert int(one.back) == 3
 
 
+def test_the_forward_phase_widens_only_while_the_tasks_own_starts_succeed():
+    """``reset_forward_threshold``: in the forward phase ``forward`` counts an update only while the
+    task's own episodes succeed at that rate (or too few have ended to judge); off, it always counts."""
+    hp = HParams.create(demo_updates=100, reset_min_episodes=4, reset_forward=10, reset_forward_threshold=0.5)
+    state = D.ResetState.zeros(2).replace(back=jnp.int32(6), forward=jnp.int32(3))
+    on, flags, last = jnp.ones((), bool), jnp.zeros(2, bool), jnp.int32(5)
+
+    def advance(s, ended, successes, h=hp):
+        stats = D.ResetStats.zeros().replace(task_ended=jnp.int32(ended), task_successes=jnp.int32(successes))
+        return D.advance_curriculum(s, stats, h, on, flags, last)
+
+    assert int(advance(state, 2, 0).forward) == 4  # too few to judge: it widens
+    held = advance(state, 8, 2)
+    assert int(held.forward) == 3 and float(held.task_ended) == 8.0  # 0.25 < 0.5: it holds
+    assert int(advance(held, 8, 8).forward) == 4  # 10 of 16 pass 0.5
+    assert int(advance(state, 8, 2, h=hp.replace(reset_forward_threshold=jnp.float32(0.0))).forward) == 4
+    # The reverse phase's task episodes do not count once the forward phase begins.
+    begun = D.advance_curriculum(
+        state.replace(forward=jnp.int32(-1), task_ended=jnp.float32(50.0)),
+        D.ResetStats.zeros().replace(ended=jnp.int32(4), successes=jnp.int32(4)),
+        hp,
+        on,
+        flags,
+        last,
+    )
+    assert (int(begun.forward), float(begun.task_ended)) == (0, 0.0)
+
+
 def test_reset_starts_spread_over_the_window():
     demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.arange(6.0)[None])
 
@@ -281,8 +309,9 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
         jax.random.key(1),
         jnp.zeros(3, bool),
         None,
+        jnp.array([False, False, True]),
     )
-    (from_demo, stats, _, held, _), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
+    (from_demo, stats, _, held, _, from_task), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
     np.testing.assert_array_equal(out.obs[:, 0], [7.0, 1.0, 7.0])
     np.testing.assert_array_equal(out.step, [2, 0, 2])
     np.testing.assert_array_equal(out.reward, nxt.reward)  # the finished episode's step is kept
@@ -292,11 +321,14 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     assert (int(stats.collisions), int(stats.timeouts)) == (0, 0)
     # A probe has no pickup flag: only the installed episode counts as having picked up.
     assert int(stats.picked) == 1 and not np.any(held)
+    # Env 2's episode, from the task's own start, ended in a collision; every end restarts at the demo.
+    assert (int(stats.task_ended), int(stats.task_successes)) == (1, 0)
+    np.testing.assert_array_equal(from_task, [False, False, False])  # env 1 goes on as it was
     # With every episode demo-started, env 2's ends in a collision (terminated at a penalty), or, cut
     # at its horizon, in a timeout.
     everyone = (jnp.ones(3, bool), *carry[1:])
-    (_, collided, _, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
-    (_, cut, _, _, _), _ = D.reset_hook(start, jnp.float32(1.0))(
+    (_, collided, *_), _ = D.reset_hook(start, jnp.float32(1.0))(everyone, nxt)
+    (_, cut, *_), _ = D.reset_hook(start, jnp.float32(1.0))(
         everyone, nxt.replace(truncated=jnp.array([False, False, True]))
     )
     assert [int(x) for x in (collided.ended, collided.successes, collided.collisions, collided.timeouts)] == [
@@ -310,7 +342,7 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     for a, b in zip(_leaves(same), _leaves(nxt), strict=True):
         np.testing.assert_array_equal(a, b)
     # Starts the frontier is not judged by still start episodes, but those episodes do not count.
-    (judged_from_demo, _, _, _, _), judged_out = D.reset_hook(
+    (judged_from_demo, *_), judged_out = D.reset_hook(
         start, jnp.float32(1.0), jnp.array([True, True, False])
     )(carry, nxt)
     np.testing.assert_array_equal(judged_out.obs[:, 0], [7.0, 1.0, 7.0])
@@ -334,8 +366,15 @@ def test_task_starts_get_their_horizon_only_while_the_curriculum_restarts_episod
     start = bank.start_from(
         P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
     )
-    carry = (jnp.zeros(4, bool), D.ResetStats.zeros(), jax.random.key(3), jnp.zeros(4, bool), None)
-    (_, stats, _, _, _), out = D.reset_hook(start, jnp.float32(0.5), task_step=jnp.int32(40))(carry, nxt)
+    carry = (
+        jnp.zeros(4, bool),
+        D.ResetStats.zeros(),
+        jax.random.key(3),
+        jnp.zeros(4, bool),
+        None,
+        jnp.ones(4, bool),
+    )
+    (_, stats, *_), out = D.reset_hook(start, jnp.float32(0.5), task_step=jnp.int32(40))(carry, nxt)
     chosen = np.asarray(out.obs[:, 0]) == 7.0
     assert 0 < int(stats.starts) == chosen.sum() < 3  # this key takes some of the three, not all
     np.testing.assert_array_equal(out.step, np.where(chosen, 2, np.where(np.asarray(nxt.done), 40, 7)))
@@ -398,6 +437,7 @@ def test_reset_hook_counts_the_ended_episodes_that_had_picked_up():
         jax.random.key(0),
         jnp.zeros(3, bool),
         None,
+        jnp.zeros(3, bool),
     )
     # Env 0 picks the window up; then envs 0 and 1 time out, and the auto-reset clears their flags.
     carry, _ = hook(carry, state((False,) * 3, (True, False, False)))
@@ -868,13 +908,14 @@ def test_reset_keeps_the_agents_own_pickups_and_starts_there():
         jax.random.key(1),
         jnp.array([False, False, True, False]),
         slots,
+        jnp.zeros(n, bool),
     )
     # env 0 picks up within its episode; env 1 picks up on a step that ends it; env 2 already held;
     # env 3 does not pick up.
     nxt = _held_states(
         [1.0, 2.0, 3.0, 4.0], [True, True, True, False], [False, True, False, False], [7, 8, 9, 10]
     )
-    (from_demo, stats, _, held, slots), _ = hook(carry, nxt)
+    (from_demo, stats, _, held, slots, _), _ = hook(carry, nxt)
     np.testing.assert_array_equal(slots.valid, [True, False, False, False])
     assert float(slots.start[0]) == 1.0 and int(slots.step[0]) == 7 and int(stats.own_kept) == 1
     np.testing.assert_array_equal(held, [True, True, True, False])
@@ -891,8 +932,15 @@ def test_reset_keeps_the_agents_own_pickups_and_starts_there():
     # Every env's episode ends and restarts at its own pickup: none counts towards the frontier.
     hook = D.reset_hook(state, jnp.float32(1.0), None, use, keep)
     ends = _held_states([5.0] * n, [False] * n, [True] * n, [3] * n)
-    carry = (jnp.ones(n, bool), D.ResetStats.zeros(), jax.random.key(3), jnp.zeros(n, bool), slots)
-    (from_demo, stats, _, held, slots2), started = hook(carry, ends)
+    carry = (
+        jnp.ones(n, bool),
+        D.ResetStats.zeros(),
+        jax.random.key(3),
+        jnp.zeros(n, bool),
+        slots,
+        jnp.zeros(n, bool),
+    )
+    (from_demo, stats, _, held, slots2, _), started = hook(carry, ends)
     np.testing.assert_array_equal(from_demo, [False] * n)
     np.testing.assert_array_equal(slots2.active, [True] * n)
     np.testing.assert_array_equal(started.step, [7] * n)

@@ -124,7 +124,7 @@ def demo_diagnostics(w: dict) -> dict:
 def curriculum(w: dict) -> dict:
     """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
     of the demo walked back (median and quartiles), success from the frontier, the share of the
-    seeds in the forward phase, p_k, the shares of the update's frontier episodes that ended in a
+    seeds in the forward phase, p_k, success from the task's own starts in training, the shares of the update's frontier episodes that ended in a
     collision or at their horizon or had picked the window up, and the policy's standard deviation,
     approximate KL and training episodes' return (medians). Empty without the strategy."""
     lengths = w.get("demo_starts")
@@ -145,7 +145,7 @@ def curriculum(w: dict) -> dict:
             + ("policy_std", "approx_kl", "episode_return")
         }
         d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "picked": []}
-        d |= {"own_share": [], "own_success": []}
+        d |= {"own_share": [], "own_success": [], "task_success": []}
         d["demo_steps"] = span
         for u in sorted(by_update):
             rs = by_update[u]
@@ -183,6 +183,14 @@ def curriculum(w: dict) -> dict:
             d["own_share"].append(float(own / starts) if starts else None)
             d["own_success"].append(
                 float(sum(r.get("reset_own_successes") or 0 for r in rs) / own_ended) if own_ended else None
+            )
+            # The episodes from the task's own starts while the curriculum acts, which gate the
+            # forward phase with reset_forward_threshold (None where none ended).
+            task_ended = sum(r.get("reset_task_ended") or 0 for r in rs)
+            d["task_success"].append(
+                float(sum(r.get("reset_task_successes") or 0 for r in rs) / task_ended)
+                if task_ended
+                else None
             )
             # The learner's state beside the frontier's (median over seeds): a stall with a shrinking
             # policy and a growing KL is the learner's, not the curriculum's. The training episodes'

@@ -380,6 +380,7 @@ _RETIMED = (
 _RETIMED_TARGET = (*_RETIMED, ("reset_target_range", 1.0))
 # Demo starts over the whole demonstration behind the frontier, which is judged by those near it.
 _SPREAD = (("reset_window", 10000), ("reset_judge_window", 16))
+_GATED = (("reset_forward_threshold", 0.5), ("reset_task_horizon", 500))
 _VARIANTS = (
     ("paced", _PACED),
     ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
@@ -459,6 +460,13 @@ _VARIANTS = (
     # With the spread starts half of the stalled frontier's episodes still timed out (CPU, demonstration
     # 0): 500 steps on top of the demonstration's own instead of 200.
     ("retimed-target-wide-long", (*_RETIMED_TARGET, *_SPREAD, ("reset_horizon", 500))),
+    # The forward phase widens only while the task's own starts succeed at 0.5 or more, their
+    # training episodes cut (and bootstrapped) at 500 steps meanwhile, as long as a demo start's at
+    # the demo's first state: on an H200 run of the variants above, agents whose frontier had reached
+    # the demo's start, succeeding from it about half the time, lost that within the 50 updates of a
+    # fixed forward phase, and their evals from the task's own starts stayed near 0.
+    ("retimed-target-gated", (*_RETIMED_TARGET, *_GATED)),
+    ("retimed-target-wide-gated", (*_RETIMED_TARGET, *_SPREAD, *_GATED)),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

@@ -115,6 +115,14 @@ class ResetHParams:
         "start is truncated (and bootstrapped) after this many steps, so that in the forward phase the "
         "task's failing 3000-step episodes do not fill the batch (0: the env's own ``max_steps``).",
     )
+    forward_threshold: jax.Array = hparam(
+        0.0,
+        FRACTION,
+        "``reset``: the forward phase widens the starts only while the task's own episodes that ended "
+        "recently (counted as the frontier's are, with ``reset_memory``) succeed at this rate or more, "
+        "or fewer than ``reset_min_episodes`` of them have ended; otherwise it holds the mix of starts "
+        "where it is (0: it widens every update).",
+    )
     memory: jax.Array = hparam(
         0,
         I32_SIZE,
@@ -163,6 +171,9 @@ class ResetState:
         forward: i32[]: updates into the forward phase (-1: still moving back).
         held: bool[B]: env b's episode held the window at the last step the rollout's hook saw.
         own: the agent's own pickups (`OwnStarts`; None for an env without ``start_of``).
+        from_task: bool[B]: env b's current episode started from the task's own start.
+        task_ended: f32[]: episodes from the task's own start that ended, faded as ``ended`` is.
+        task_successes: f32[]: those of them that succeeded.
     """
 
     back: jax.Array
@@ -172,6 +183,9 @@ class ResetState:
     forward: jax.Array
     held: jax.Array | None = None
     own: OwnStarts | None = None
+    from_task: jax.Array | None = None
+    task_ended: jax.Array | None = None
+    task_successes: jax.Array | None = None
 
     @classmethod
     def zeros(cls, num_envs: int, own_start=None) -> ResetState:
@@ -190,6 +204,9 @@ class ResetState:
             forward=jnp.full((), -1, jnp.int32),
             held=none,
             own=own,
+            from_task=none,
+            task_ended=jnp.zeros((), jnp.float32),
+            task_successes=jnp.zeros((), jnp.float32),
         )
 
     @property
@@ -205,7 +222,7 @@ class ResetStats:
     non-finite state (timeouts); and how many of those that ended had picked the window up (picked:
     the task's ``picked_reward_given`` flag; always 0 for an env without it). Of the starts at the
     agent's own pickups: how many were made, ended and succeeded (own_*), and the pickups kept
-    (own_kept)."""
+    (own_kept). Of the episodes from the task's own start: how many ended and succeeded (task_*)."""
 
     starts: jax.Array
     ended: jax.Array
@@ -217,6 +234,8 @@ class ResetStats:
     own_ended: jax.Array
     own_successes: jax.Array
     own_kept: jax.Array
+    task_ended: jax.Array
+    task_successes: jax.Array
 
     @classmethod
     def zeros(cls) -> ResetStats:
@@ -369,14 +388,15 @@ def reset_hook(
     (`task_start_step`; None: as the env reset them).
 
     Returns ``hook(carry, next_state[B]) -> (carry, next_state[B])`` with ``carry = (from_demo[B],
-    ResetStats, key, held[B], OwnStarts or None)``; ``held``: the env's episode had picked the window
-    up at the last step the hook saw. A demo start keeps the step's reward, done, truncated,
+    ResetStats, key, held[B], OwnStarts or None, from_task[B])``; ``held``: the env's episode had
+    picked the window up at the last step the hook saw; ``from_task``: it started from the task's own
+    start. A demo start keeps the step's reward, done, truncated,
     terminal_obs, key and nonfinite (they describe the finished episode and the env's own random
     stream) and takes the physics, observation, episode step and task flags of ``start``.
     """
 
     def hook(carry, nxt: EnvState):
-        from_demo, stats, key, held, slots = carry
+        from_demo, stats, key, held, slots, from_task = carry
         key, key_pick = jax.random.split(key)
         done = nxt.done
         chosen = done & jax.random.bernoulli(key_pick, p, done.shape)
@@ -384,6 +404,7 @@ def reset_hook(
         # Terminated without the install's reward: a collision (the paper's task ends on no other event).
         collision = done & ~nxt.truncated & (nxt.reward <= 0)
         ended = done & from_demo
+        task_ended = done & from_task
         at_own = jnp.zeros_like(chosen) if own is None else chosen & own
         own_ended = jnp.zeros_like(chosen) if slots is None else done & slots.active
 
@@ -413,6 +434,8 @@ def reset_hook(
             own_ended=stats.own_ended + count(own_ended),
             own_successes=stats.own_successes + count(own_ended & success),
             own_kept=stats.own_kept + count(kept),
+            task_ended=stats.task_ended + count(task_ended),
+            task_successes=stats.task_successes + count(task_ended & success),
         )
         if slots is not None:
             if keep is not None:
@@ -427,7 +450,8 @@ def reset_hook(
         counted = chosen if judged is None else chosen & judged
         counted = counted & ~at_own
         from_demo = jnp.where(done, counted, from_demo)
-        return (from_demo, stats, key, now_held, slots), nxt
+        from_task = jnp.where(done, ~chosen, from_task)
+        return (from_demo, stats, key, now_held, slots, from_task), nxt
 
     return hook
 
@@ -446,8 +470,9 @@ def advance_curriculum(
     ``reset_min_episodes`` have ended there and their success rate is at least ``reset_threshold``,
     the frontier moves ``reset_step`` demo steps back and its counts start again, or, if it already
     stood at the demo's first state (``back >= last``), the forward phase begins. In the forward
-    phase ``forward`` counts updates. With ``reset_memory`` the earlier counts fade first, so that a
-    frontier that failed for long is judged by what the policy does now.
+    phase ``forward`` counts updates, each one only while the gate of ``reset_forward_threshold``
+    is open. With ``reset_memory`` the earlier counts fade first, so that a frontier that failed for
+    long is judged by what the policy does now.
     """
     memory = hp.reset.memory.astype(jnp.float32)
     # Exactly 1 without a memory: the counts then add up as integers do.
@@ -462,13 +487,24 @@ def advance_curriculum(
     at_start = state.back >= last
     move = passed & ~at_start
     begin_forward = passed & at_start
-    forward = jnp.where(begin_forward, 0, jnp.where(~reverse & active, state.forward + 1, state.forward))
+    # The task's own episodes count afresh from the forward phase's start, as the frontier's do.
+    task_ended = jnp.where(begin_forward, 0.0, state.task_ended * fade + stats.task_ended.astype(jnp.float32))
+    task_successes = jnp.where(
+        begin_forward, 0.0, state.task_successes * fade + stats.task_successes.astype(jnp.float32)
+    )
+    gate = hp.reset.forward_threshold
+    few = task_ended < jnp.maximum(hp.reset.min_episodes, 1)
+    widen = (gate <= 0) | few | (task_successes / jnp.maximum(task_ended, 1.0) >= gate)
+    grown = jnp.where(~reverse & active & widen, state.forward + 1, state.forward)
+    forward = jnp.where(begin_forward, 0, grown)
     return state.replace(
         back=state.back + jnp.where(move, hp.reset.step, 0),
         from_demo=from_demo,
         ended=jnp.where(passed, 0.0, ended),
         successes=jnp.where(passed, 0.0, successes),
         forward=forward.astype(jnp.int32),
+        task_ended=task_ended,
+        task_successes=task_successes,
     )
 
 
@@ -488,6 +524,8 @@ class Reset(Strategy):
         "reset/own_ended": np.int32(0),
         "reset/own_successes": np.int32(0),
         "reset/own_kept": np.int32(0),
+        "reset/task_ended": np.int32(0),
+        "reset/task_successes": np.int32(0),
         "reset/own_slots": np.int32(0),
         "reset/frontier": np.int32(0),
         "reset/frontier_steps": np.int32(0),
@@ -518,9 +556,10 @@ class Reset(Strategy):
         p = reset_probability(hp, jnp.zeros((), jnp.int32), reset)
         everyone = env_state.replace(done=jnp.ones_like(env_state.done))
         hook = reset_hook(start, p, judged, task_step=task_start_step(ppo.env, hp, p))
-        carry = (reset.from_demo, ResetStats.zeros(), key_hook, reset.held, reset.own)
-        (from_demo, _, _, held, _), started = hook(carry, everyone)
-        return started.replace(done=env_state.done), reset.replace(from_demo=from_demo, held=held)
+        carry = (reset.from_demo, ResetStats.zeros(), key_hook, reset.held, reset.own, reset.from_task)
+        (from_demo, _, _, held, _, from_task), started = hook(carry, everyone)
+        started = started.replace(done=env_state.done)
+        return started, reset.replace(from_demo=from_demo, held=held, from_task=from_task)
 
     def restart(self, ppo, state, hp, update_idx, key):
         with jax.named_scope("ppo/demo_reset"):
@@ -536,15 +575,21 @@ class Reset(Strategy):
             p = reset_probability(hp, update_idx, state)
             return Restart(
                 hook=reset_hook(start, p, judged, own, keep, task_start_step(ppo.env, hp, p)),
-                carry=(state.from_demo, ResetStats.zeros(), key_hook, state.held, state.own),
+                carry=(state.from_demo, ResetStats.zeros(), key_hook, state.held, state.own, state.from_task),
                 metrics={"reset/probability": p},
             )
 
     def finish(self, ppo, state, restart_carry, hp, update_idx):
-        from_demo, stats, _, held, own = restart_carry
+        from_demo, stats, _, held, own, from_task = restart_carry
         active = update_idx < hp.demo.updates
+        # The task's own episodes count only while the curriculum acts: with N = 0 the metrics are M1's.
+        stats = stats.replace(
+            task_ended=jnp.where(active, stats.task_ended, 0),
+            task_successes=jnp.where(active, stats.task_successes, 0),
+        )
         last = last_start(ppo.demos, hp)
-        state = advance_curriculum(state, stats, hp, active, from_demo, last).replace(held=held, own=own)
+        state = advance_curriculum(state, stats, hp, active, from_demo, last)
+        state = state.replace(held=held, own=own, from_task=from_task)
         return state, {
             "reset/starts": stats.starts,
             "reset/ended": stats.ended,
@@ -556,6 +601,8 @@ class Reset(Strategy):
             "reset/own_ended": stats.own_ended,
             "reset/own_successes": stats.own_successes,
             "reset/own_kept": stats.own_kept,
+            "reset/task_ended": stats.task_ended,
+            "reset/task_successes": stats.task_successes,
             "reset/own_slots": jnp.zeros((), jnp.int32)
             if own is None
             else jnp.sum(own.valid.astype(jnp.int32)),
