@@ -86,6 +86,8 @@ h200() {
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --n-values 500 --strategies recompute+dapg+reset@paced-all-slow-long,recompute+dapg+reset@paced-all-slow-long-recent,recompute+dapg+reset@paced-all-slow-long-own --budget-minutes 6.5 --out /root/out/recent --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies paper,recompute+dapg+reset@retimed,recompute+dapg+reset@retimed-strict,recompute+dapg+reset@retimed-slow-forward --budget-minutes 6.5 --out /root/out/rt --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 5 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target --budget-minutes 5 --out /root/out/tgt --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target,recompute+dapg+reset@retimed-target-wide,recompute+dapg+reset@retimed-target-own,recompute+dapg+reset@retimed-target-panel --budget-minutes 7 --out /root/out/wide --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 3 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target,recompute+dapg+reset@retimed-target-wide --eval-every 50 --budget-minutes 7.6 --budget-updates 3000 --out /root/out/long --no-progress
   python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 --out runs/train_mjx_warp_brax_h200.json
   python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 64 --out runs/tune_njmax64_shaped_h200.json
 }

@@ -419,3 +419,31 @@ def test_curves_end_where_a_clock_stopped_group_stopped():
     w["groups"][0]["stop_reason"] = "threshold"
     c = curves.setting_curves(w, p)
     assert c["updates"][-1] == 100 and c["settings"]["M1"]["task_return"]["mean"][-1] == 4.0
+
+
+def test_long_runs_keep_every_kth_update_of_their_diagnostics_and_the_report_reads_them_by_update():
+    """A record keeps at most `curves.MAX_POINTS` entries of a per-update series, the first and the
+    last among them, every series cut alike; the report's last 20 updates are 20 updates, not entries."""
+    from winjax.experiments import curves
+    from winjax.experiments.report import curriculum_lines
+
+    n = 3 * curves.MAX_POINTS + 7
+    d = {
+        "update": list(range(n)),
+        "frontier_q50": [1.0] * n,
+        "forward_share": [1.0] * n,
+        # Every episode of the last 20 updates collided; none before.
+        "collided": [0.0] * (n - 20) + [1.0] * 20,
+        "timed_out": [1.0] * (n - 20) + [0.0] * 20,
+        "demo_steps": 300,
+    }
+    thin = curves._thinned(d)
+    assert len(thin["update"]) <= curves.MAX_POINTS + 1
+    assert thin["update"][0] == 0 and thin["update"][-1] == n - 1 and thin["demo_steps"] == 300
+    assert all(len(v) == len(thin["update"]) for k, v in thin.items() if k != "demo_steps")
+    assert [thin["collided"][i] for i in range(len(thin["update"]))] == [
+        1.0 if u >= n - 20 else 0.0 for u in thin["update"]
+    ]
+    assert curves._thinned({"update": [0, 1], "x": [2, 3]}) == {"update": [0, 1], "x": [2, 3]}
+    (line,) = curriculum_lines({"s": thin})
+    assert "100% collided, 0% timed out" in line

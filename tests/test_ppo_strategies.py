@@ -204,6 +204,12 @@ def test_the_forward_phase_widens_only_while_the_tasks_own_starts_succeed():
         last,
     )
     assert (int(begun.forward), float(begun.task_ended)) == (0, 0.0)
+    # Once the curriculum stops (k >= N) its counts stand rather than fade.
+    counted = state.replace(ended=jnp.float32(10.0), successes=jnp.float32(5.0), task_ended=jnp.float32(8.0))
+    faded = hp.replace(reset_memory=jnp.int32(5))
+    stopped = D.advance_curriculum(counted, D.ResetStats.zeros(), faded, ~on, flags, last)
+    assert (float(stopped.frontier_rate), float(stopped.task_ended)) == (0.5, 8.0)
+    assert float(D.advance_curriculum(counted, D.ResetStats.zeros(), faded, on, flags, last).ended) == 8.0
 
 
 def test_reset_starts_spread_over_the_window():

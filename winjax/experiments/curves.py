@@ -118,7 +118,7 @@ def demo_diagnostics(w: dict) -> dict:
             for k in _DEMO_KEYS:
                 d[k].append(_digits(r.get(k)))
     # A strategy that puts no demo rows in the batch (``reset`` alone) records zeros: nothing to show.
-    return {name: d for name, d in out.items() if any(v for k in _DEMO_KEYS for v in d[k])}
+    return {name: _thinned(d) for name, d in out.items() if any(v for k in _DEMO_KEYS for v in d[k])}
 
 
 def curriculum(w: dict) -> dict:
@@ -200,8 +200,28 @@ def curriculum(w: dict) -> dict:
                 vals = [r[k] for r in rs if r.get(k) is not None]
                 d[k].append(float(np.median(vals)) if vals else None)
         # Shares and fractions of a few hundred episodes or demo steps: four digits say all they can.
-        out[name] = {k: [_digits(v) for v in vs] if isinstance(vs, list) else vs for k, vs in d.items()}
+        out[name] = _thinned(
+            {k: [_digits(v) for v in vs] if isinstance(vs, list) else vs for k, vs in d.items()}
+        )
     return out
+
+
+# Per-update diagnostics kept per setting and series: enough for every plot, while a run of thousands
+# of updates x many settings would otherwise write tens of megabytes.
+MAX_POINTS = 250
+
+
+def _thinned(d: dict) -> dict:
+    """``d`` with every list as long as ``d["update"]`` cut to at most `MAX_POINTS` entries: every
+    k-th update, k the smallest that fits, and the last one, so that the record ends where the run did."""
+    n = len(d["update"])
+    stride = -(-n // MAX_POINTS)
+    if stride <= 1:
+        return d
+    keep = list(range(0, n, stride))
+    if keep[-1] != n - 1:
+        keep.append(n - 1)
+    return {k: [v[i] for i in keep] if isinstance(v, list) and len(v) == n else v for k, v in d.items()}
 
 
 def _digits(v):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -111,6 +112,11 @@ def solo_line(s: dict) -> str:
     )
 
 
+def _recent(d: dict, first: int, key: str) -> list:
+    """The values of series ``key`` from entry ``first`` on, without the missing ones."""
+    return [x for x in (d.get(key) or [])[first:] if x is not None]
+
+
 def curriculum_lines(curriculum: dict) -> list[str]:
     """The report's view of the curriculum: when the median seed's frontier reached the demo's first
     state, when half the seeds had begun the forward phase, and how the frontier's episodes of the
@@ -126,19 +132,23 @@ def curriculum_lines(curriculum: dict) -> list[str]:
             f"  {name:<26} frontier at the demo's start: {at(reached)}; forward phase (half the seeds): "
             f"{at(forward)}; median frontier at the end {last:.0%} of the demo"
         )
-        shares = {k: [x for x in d.get(k, [])[-20:] if x is not None] for k in ("collided", "timed_out")}
+        # The record may keep every k-th update only (curves.MAX_POINTS): the last 20 by update number.
+        tail = functools.partial(
+            _recent, d, int(np.searchsorted(u, u[-1] - 20, side="right")) if len(u) else 0
+        )
+        shares = {k: tail(k) for k in ("collided", "timed_out")}
         if all(shares.values()):
             collided, timed_out = (float(np.mean(v)) for v in shares.values())
             line += (
                 f"; its episodes of the last 20 updates: {collided:.0%} collided, {timed_out:.0%} timed out"
             )
-            picked = [x for x in d.get("picked", [])[-20:] if x is not None]
+            picked = tail("picked")
             if picked:
                 line += f", {float(np.mean(picked)):.0%} had picked the window up"
         # Updates without any start at the agent's own pickups count as a share of 0.
-        own = [x for x in d.get("own_share", [])[-20:] if x is not None]
+        own = tail("own_share")
         if any(own):
-            success = [x for x in d.get("own_success", [])[-20:] if x is not None]
+            success = tail("own_success")
             line += f"; {float(np.mean(own)):.0%} of its starts at the agent's own pickups"
             if success:
                 line += f", {float(np.mean(success)):.0%} of those installed"

@@ -477,6 +477,8 @@ def advance_curriculum(
     memory = hp.reset.memory.astype(jnp.float32)
     # Exactly 1 without a memory: the counts then add up as integers do.
     fade = jnp.where(memory > 0, 1.0 - 1.0 / jnp.maximum(memory, 1.0), 1.0)
+    # Once the curriculum stops (k >= N) its counts stand as they were, rather than fade to nothing.
+    fade = jnp.where(active, fade, 1.0)
     ended = state.ended * fade + stats.ended.astype(jnp.float32)
     successes = state.successes * fade + stats.successes.astype(jnp.float32)
     rate = successes / jnp.maximum(ended, 1.0)
