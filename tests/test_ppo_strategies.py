@@ -72,6 +72,14 @@ class _StubNetworks:
 _NO_PARAMS = Params(policy={}, value={})
 
 
+def _hook_carry(from_demo, key, held=None, slots=None, from_task=None):
+    """The carry `D.reset_hook` starts from: per-env flags (bool lists) and fresh counts; ``held`` and
+    ``from_task`` default to all False."""
+    n = len(from_demo)
+    flags = lambda x: jnp.zeros(n, bool) if x is None else jnp.array(x, bool)  # noqa: E731
+    return (flags(from_demo), D.ResetStats.zeros(), jax.random.key(key), flags(held), slots, flags(from_task))
+
+
 def _three_rows(next_first=2.0):
     obs = np.array([[[1.0], [2.0], [3.0]]], np.float32)
     demos = demo_set_from_episodes(
@@ -309,14 +317,7 @@ def test_reset_hook_replaces_only_chosen_auto_resets():
     start = bank.start_from(
         P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
     )
-    carry = (
-        jnp.array([True, True, False]),
-        D.ResetStats.zeros(),
-        jax.random.key(1),
-        jnp.zeros(3, bool),
-        None,
-        jnp.array([False, False, True]),
-    )
+    carry = _hook_carry([True, True, False], 1, from_task=[False, False, True])
     (from_demo, stats, _, held, _, from_task), out = D.reset_hook(start, jnp.float32(1.0))(carry, nxt)
     np.testing.assert_array_equal(out.obs[:, 0], [7.0, 1.0, 7.0])
     np.testing.assert_array_equal(out.step, [2, 0, 2])
@@ -372,14 +373,7 @@ def test_task_starts_get_their_horizon_only_while_the_curriculum_restarts_episod
     start = bank.start_from(
         P.ProbeStart(obs=jnp.array([7.0]), context=jnp.float32(1), step=jnp.int32(2)), None
     )
-    carry = (
-        jnp.zeros(4, bool),
-        D.ResetStats.zeros(),
-        jax.random.key(3),
-        jnp.zeros(4, bool),
-        None,
-        jnp.ones(4, bool),
-    )
+    carry = _hook_carry([False] * 4, 3, from_task=[True] * 4)
     (_, stats, *_), out = D.reset_hook(start, jnp.float32(0.5), task_step=jnp.int32(40))(carry, nxt)
     chosen = np.asarray(out.obs[:, 0]) == 7.0
     assert 0 < int(stats.starts) == chosen.sum() < 3  # this key takes some of the three, not all
@@ -437,14 +431,7 @@ def test_reset_hook_counts_the_ended_episodes_that_had_picked_up():
         )
 
     hook = D.reset_hook(state((False,) * 3, (False,) * 3), jnp.float32(0.0))
-    carry = (
-        jnp.ones(3, bool),
-        D.ResetStats.zeros(),
-        jax.random.key(0),
-        jnp.zeros(3, bool),
-        None,
-        jnp.zeros(3, bool),
-    )
+    carry = _hook_carry([True] * 3, 0)
     # Env 0 picks the window up; then envs 0 and 1 time out, and the auto-reset clears their flags.
     carry, _ = hook(carry, state((False,) * 3, (True, False, False)))
     np.testing.assert_array_equal(carry[3], [True, False, False])
@@ -908,14 +895,7 @@ def test_reset_keeps_the_agents_own_pickups_and_starts_there():
     frontier = _held_states([9.0] * n, [False] * n, [False] * n, [0] * n)
     keep = lambda s: s.physics  # noqa: E731  (the start form of these states: their physics)
     hook = D.reset_hook(frontier, jnp.float32(0.0), None, None, keep)
-    carry = (
-        jnp.zeros(n, bool),
-        D.ResetStats.zeros(),
-        jax.random.key(1),
-        jnp.array([False, False, True, False]),
-        slots,
-        jnp.zeros(n, bool),
-    )
+    carry = _hook_carry([False] * n, 1, held=[False, False, True, False], slots=slots)
     # env 0 picks up within its episode; env 1 picks up on a step that ends it; env 2 already held;
     # env 3 does not pick up.
     nxt = _held_states(
@@ -938,14 +918,7 @@ def test_reset_keeps_the_agents_own_pickups_and_starts_there():
     # Every env's episode ends and restarts at its own pickup: none counts towards the frontier.
     hook = D.reset_hook(state, jnp.float32(1.0), None, use, keep)
     ends = _held_states([5.0] * n, [False] * n, [True] * n, [3] * n)
-    carry = (
-        jnp.ones(n, bool),
-        D.ResetStats.zeros(),
-        jax.random.key(3),
-        jnp.zeros(n, bool),
-        slots,
-        jnp.zeros(n, bool),
-    )
+    carry = _hook_carry([True] * n, 3, slots=slots)
     (from_demo, stats, _, held, slots2, _), started = hook(carry, ends)
     np.testing.assert_array_equal(from_demo, [False] * n)
     np.testing.assert_array_equal(slots2.active, [True] * n)

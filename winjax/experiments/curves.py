@@ -124,9 +124,10 @@ def demo_diagnostics(w: dict) -> dict:
 def curriculum(w: dict) -> dict:
     """Per setting of the ``reset`` strategy, per update, over its seeds: the frontier as a fraction
     of the demo walked back (median and quartiles), success from the frontier, the share of the
-    seeds in the forward phase, p_k, success from the task's own starts in training, the shares of the update's frontier episodes that ended in a
-    collision or at their horizon or had picked the window up, and the policy's standard deviation,
-    approximate KL and training episodes' return (medians). Empty without the strategy."""
+    seeds in the forward phase, p_k, success from the task's own starts in training, the shares of
+    the update's frontier episodes that ended in a collision or at their horizon or had picked the
+    window up, and the policy's standard deviation, approximate KL and training episodes' return
+    (medians). Empty without the strategy."""
     lengths = w.get("demo_starts")
     rows: dict[str, dict[int, list[dict]]] = {}
     for g in w["groups"]:
@@ -177,21 +178,11 @@ def curriculum(w: dict) -> dict:
                 d[k].append(float(n / ended) if ended and all(r.get(col) is not None for r in rs) else None)
             # The starts at the agent's own pickups: their share of the curriculum's starts, and how
             # often the episodes from them installed (None without any).
-            starts = sum(r.get("reset_starts") or 0 for r in rs)
-            own = sum(r.get("reset_own_starts") or 0 for r in rs)
-            own_ended = sum(r.get("reset_own_ended") or 0 for r in rs)
-            d["own_share"].append(float(own / starts) if starts else None)
-            d["own_success"].append(
-                float(sum(r.get("reset_own_successes") or 0 for r in rs) / own_ended) if own_ended else None
-            )
+            d["own_share"].append(_pooled_rate(rs, "reset_starts", "reset_own_starts"))
+            d["own_success"].append(_pooled_rate(rs, "reset_own_ended", "reset_own_successes"))
             # The episodes from the task's own starts while the curriculum acts, which gate the
-            # forward phase with reset_forward_threshold (None where none ended).
-            task_ended = sum(r.get("reset_task_ended") or 0 for r in rs)
-            d["task_success"].append(
-                float(sum(r.get("reset_task_successes") or 0 for r in rs) / task_ended)
-                if task_ended
-                else None
-            )
+            # forward phase with reset_forward_threshold.
+            d["task_success"].append(_pooled_rate(rs, "reset_task_ended", "reset_task_successes"))
             # The learner's state beside the frontier's (median over seeds): a stall with a shrinking
             # policy and a growing KL is the learner's, not the curriculum's. The training episodes'
             # return, from the task's own starts once the forward phase has ended, is the stochastic
@@ -204,6 +195,13 @@ def curriculum(w: dict) -> dict:
             {k: [_digits(v) for v in vs] if isinstance(vs, list) else vs for k, vs in d.items()}
         )
     return out
+
+
+def _pooled_rate(rs: list[dict], ended: str, successes: str) -> float | None:
+    """``successes`` over ``ended`` (counts of episodes or starts), pooled over the seeds' rows (None
+    where ``ended`` is 0)."""
+    n = sum(r.get(ended) or 0 for r in rs)
+    return float(sum(r.get(successes) or 0 for r in rs) / n) if n else None
 
 
 # Per-update diagnostics kept per setting and series: enough for every plot, while a run of thousands

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -133,22 +132,20 @@ def curriculum_lines(curriculum: dict) -> list[str]:
             f"{at(forward)}; median frontier at the end {last:.0%} of the demo"
         )
         # The record may keep every k-th update only (curves.MAX_POINTS): the last 20 by update number.
-        tail = functools.partial(
-            _recent, d, int(np.searchsorted(u, u[-1] - 20, side="right")) if len(u) else 0
-        )
-        shares = {k: tail(k) for k in ("collided", "timed_out")}
+        first = int(np.searchsorted(u, u[-1] - 20, side="right")) if len(u) else 0
+        shares = {k: _recent(d, first, k) for k in ("collided", "timed_out")}
         if all(shares.values()):
             collided, timed_out = (float(np.mean(v)) for v in shares.values())
             line += (
                 f"; its episodes of the last 20 updates: {collided:.0%} collided, {timed_out:.0%} timed out"
             )
-            picked = tail("picked")
+            picked = _recent(d, first, "picked")
             if picked:
                 line += f", {float(np.mean(picked)):.0%} had picked the window up"
         # Updates without any start at the agent's own pickups count as a share of 0.
-        own = tail("own_share")
+        own = _recent(d, first, "own_share")
         if any(own):
-            success = tail("own_success")
+            success = _recent(d, first, "own_success")
             line += f"; {float(np.mean(own)):.0%} of its starts at the agent's own pickups"
             if success:
                 line += f", {float(np.mean(success)):.0%} of those installed"

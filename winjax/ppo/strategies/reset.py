@@ -479,8 +479,9 @@ def advance_curriculum(
     fade = jnp.where(memory > 0, 1.0 - 1.0 / jnp.maximum(memory, 1.0), 1.0)
     # Once the curriculum stops (k >= N) its counts stand as they were, rather than fade to nothing.
     fade = jnp.where(active, fade, 1.0)
-    ended = state.ended * fade + stats.ended.astype(jnp.float32)
-    successes = state.successes * fade + stats.successes.astype(jnp.float32)
+    add = lambda old, new: old * fade + new.astype(jnp.float32)  # noqa: E731
+    ended = add(state.ended, stats.ended)
+    successes = add(state.successes, stats.successes)
     rate = successes / jnp.maximum(ended, 1.0)
     reverse = state.forward < 0
     passed = (
@@ -490,10 +491,8 @@ def advance_curriculum(
     move = passed & ~at_start
     begin_forward = passed & at_start
     # The task's own episodes count afresh from the forward phase's start, as the frontier's do.
-    task_ended = jnp.where(begin_forward, 0.0, state.task_ended * fade + stats.task_ended.astype(jnp.float32))
-    task_successes = jnp.where(
-        begin_forward, 0.0, state.task_successes * fade + stats.task_successes.astype(jnp.float32)
-    )
+    task_ended = jnp.where(begin_forward, 0.0, add(state.task_ended, stats.task_ended))
+    task_successes = jnp.where(begin_forward, 0.0, add(state.task_successes, stats.task_successes))
     gate = hp.reset.forward_threshold
     few = task_ended < jnp.maximum(hp.reset.min_episodes, 1)
     widen = (gate <= 0) | few | (task_successes / jnp.maximum(task_ended, 1.0) >= gate)
