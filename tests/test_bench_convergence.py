@@ -207,6 +207,17 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
         )
     )
     assert swept.n_values == (20, 50) and swept.agents == swept.seeds * (1 + 2 * len(swept.demos))
+    # A curriculum the preset runs at its own N takes the N asked for too.
+    pinned = cli.resolve(
+        build_parser().parse_args(["bench", "convergence", "--preset", "paper-task-strategies"])
+    )
+    assert pinned.strategy_n and {s.n for s in pinned.settings() if s.demo is not None} == {20, 500}
+    asked = cli.resolve(
+        build_parser().parse_args(
+            ["bench", "convergence", "--preset", "paper-task-strategies", "--n-values", "3000"]
+        )
+    )
+    assert {s.n for s in asked.settings() if s.demo is not None} == {3000}
     assert (
         cli.resolve(
             build_parser().parse_args(["bench", "convergence", "--budget-minutes", "2.5"])

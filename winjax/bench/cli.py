@@ -72,8 +72,9 @@ def add_parser(sub) -> None:
     c.add_argument(
         "--n-values",
         default=None,
-        help="comma-separated N (updates with demonstrations) swept for every demonstration, e.g. "
-        "20,50,100 (default: the preset's); all in the same program",
+        help="comma-separated N (updates with demonstrations) swept for every demonstration and "
+        "every strategy, e.g. 20,50,100, including a curriculum the preset runs at its own N "
+        "(default: the preset's); all in the same program",
     )
     c.add_argument(
         "--warp-graph-mode",
@@ -214,6 +215,7 @@ def resolve(args):
         changes["demos"] = _demo_indices(args.demos, p)
     if args.n_values is not None:
         changes["n_values"] = _n_values(args.n_values, p)
+        changes["strategy_n"] = ()  # the N asked for, not a curriculum's own, for every strategy
     if args.demo_retime is not None:
         if not 0 <= args.demo_retime <= 1:
             raise ValueError(f"--demo-retime must be in [0, 1], got {args.demo_retime}")
