@@ -467,6 +467,10 @@ _VARIANTS = (
     # fixed forward phase, and their evals from the task's own starts stayed near 0.
     ("retimed-target-gated", (*_RETIMED_TARGET, *_GATED)),
     ("retimed-target-wide-gated", (*_RETIMED_TARGET, *_SPREAD, *_GATED)),
+    # The gate with the window panel's pose drawn at the demo starts before the pickup: on an H200 run of
+    # the gated arm over ten demonstrations, two whose frontier had reached the demonstration's start
+    # held the mix of starts with no success from the task's own, where the panel lies elsewhere.
+    ("retimed-target-panel-gated", (*_RETIMED_TARGET, ("reset_panel_range", 1.0), *_GATED)),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
