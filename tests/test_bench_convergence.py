@@ -218,6 +218,18 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
         )
     )
     assert {s.n for s in asked.settings() if s.demo is not None} == {3000}
+    # The paper's strategy at N = 20 beside a curriculum at the whole budget, in one program.
+    both = cli.resolve(
+        build_parser().parse_args(
+            ["bench", "convergence", "--preset", "paper-task-strategies", "--n-values", "20"]
+            + ["--strategies", "paper,recompute+dapg+reset@retimed-target-gated"]
+            + ["--strategy-n", "recompute+dapg+reset=3000"]
+        )
+    )
+    assert {(s.strategy, s.n) for s in both.settings() if s.demo is not None} == {
+        ("paper", 20),
+        ("recompute+dapg+reset@retimed-target-gated", 3000),
+    }
     assert (
         cli.resolve(
             build_parser().parse_args(["bench", "convergence", "--budget-minutes", "2.5"])
@@ -238,6 +250,16 @@ def test_cli_runs_a_gpu_preset_on_the_c_backend_with_chosen_demos(capsys):
             ["--preset", "shaped-cpu-peers", "--n-values", "5"],
             "--n-values: preset 'shaped-cpu-peers' runs no demonstrations",
         ),
+        (["--strategy-n", "paper"], "--strategy-n: 'paper' is not STRATEGY=N"),
+        (
+            ["--strategy-n", "paper=0"],
+            "--strategy-n: 'paper=0': N must be a whole number of updates >= 1, got '0'",
+        ),
+        (
+            ["--strategy-n", "reset=5"],
+            "--strategy-n: 'reset' is not a strategy this run compares (it has paper, recompute+dapg)",
+        ),
+        (["--strategy-n", "paper=5,paper=6"], "--strategy-n names 'paper' twice, got 'paper=5,paper=6'"),
     ):
         assert main(["bench", "convergence", *bad]) == 2
         assert capsys.readouterr().err.strip() == f"winjax: error: {message}"

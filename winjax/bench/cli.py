@@ -77,6 +77,13 @@ def add_parser(sub) -> None:
         "(default: the preset's); all in the same program",
     )
     c.add_argument(
+        "--strategy-n",
+        default=None,
+        help="comma-separated STRATEGY=N: a strategy (or every variant of a composition) that runs at "
+        "its own N instead of --n-values, e.g. recompute+dapg+reset=3000 beside the paper's N = 20 "
+        "(applied after --n-values)",
+    )
+    c.add_argument(
         "--warp-graph-mode",
         default=None,
         help="who captures MJX Warp's CUDA graphs: NONE, JAX, WARP, WARP_STAGED or WARP_STAGED_EX "
@@ -161,6 +168,31 @@ def _n_values(text: str, p) -> tuple[int, ...]:
     return _distinct_ints("n-values", text, p, lambda n: n >= 1, what, "values", bool(p.demos))
 
 
+def _strategy_n(text: str, strategies: tuple[str, ...], p) -> tuple[tuple[str, int], ...]:
+    """``--strategy-n`` as ``(strategy, N)`` pairs, each naming one of ``strategies`` or the
+    composition of one (``recompute+dapg+reset`` for ``recompute+dapg+reset@retimed``)."""
+    known = set(strategies) | {p.composition(st) for st in strategies}
+    out: dict[str, int] = {}
+    for part in (x.strip() for x in text.split(",") if x.strip()):
+        name, eq, n = (x.strip() for x in part.rpartition("="))
+        if not eq or not name:
+            raise ValueError(f"--strategy-n: {part!r} is not STRATEGY=N")
+        if name not in known:
+            raise ValueError(
+                f"--strategy-n: {name!r} is not a strategy this run compares (it has {', '.join(sorted(known))})"
+            )
+        if not n.isdigit() or int(n) < 1:
+            raise ValueError(f"--strategy-n: {part!r}: N must be a whole number of updates >= 1, got {n!r}")
+        if name in out:
+            raise ValueError(f"--strategy-n names {name!r} twice, got {text!r}")
+        out[name] = int(n)
+    if not out:
+        raise ValueError(f"--strategy-n must name at least one STRATEGY=N, got {text!r}")
+    if not p.demos:
+        raise ValueError(f"--strategy-n: preset {p.name!r} runs no demonstrations")
+    return tuple(out.items())
+
+
 def _overridden(p, overrides) -> dict:
     """The preset's env, ppo and hp with ``--set`` overrides applied (`winjax.ppo.presets.apply_overrides`)."""
     from winjax.ppo import presets as training
@@ -233,6 +265,9 @@ def resolve(args):
         for name in names:  # raises naming the unknown or clashing part
             check_strategies(dataclasses.replace(p.ppo, demo_strategy=p.composition(name)).demo_strategies)
         changes["strategies"] = names
+    if args.strategy_n is not None:
+        resolved = dataclasses.replace(p, **changes)
+        changes["strategy_n"] = _strategy_n(args.strategy_n, resolved.strategies, resolved)
     if args.overrides:
         changes.update(_overridden(dataclasses.replace(p, **changes), args.overrides))
         # After the parser's checks, so a malformed or unknown setting gets their message.
