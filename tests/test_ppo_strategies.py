@@ -448,13 +448,18 @@ def test_the_frontier_is_judged_by_the_starts_near_it():
     env = SimpleNamespace(start_from=lambda start, key: _Started(step=jnp.zeros((), jnp.int32), start=start))
 
     def judged(**hp):
-        hp = HParams.create(reset_window=9, **hp)
+        hp = HParams.create(**{"reset_window": 9, **hp})
         state, mask = D.demo_starts(env, demos, hp, jnp.int32(6), jax.random.key(0), 256)
         idx = np.asarray(state.start).astype(int)
         return set(idx[np.asarray(mask)].tolist()), set(idx.tolist())
 
     assert judged() == (set(range(3, 10)), set(range(3, 10)))  # frontier at 3: every start counts
     assert judged(reset_judge_window=2) == ({3, 4, 5}, set(range(3, 10)))
+    # Replayed starts spread over the frontier to the last start and are never judged; at 0, none.
+    frontier_only, spread = judged(reset_window=0), judged(reset_window=0, reset_replay=1.0)
+    assert frontier_only == ({3}, {3}) and spread == (set(), set(range(3, 10)))
+    half, all_half = judged(reset_window=0, reset_replay=0.5)
+    assert half == {3} and all_half == set(range(3, 10))
     # The state alone is what demo_start_state gives, from the same key.
     alone = D.demo_start_state(
         env, demos, HParams.create(reset_window=9), jnp.int32(6), jax.random.key(0), 256

@@ -471,6 +471,11 @@ _VARIANTS = (
     # the gated arm over ten demonstrations, two whose frontier had reached the demonstration's start
     # held the mix of starts with no success from the task's own, where the panel lies elsewhere.
     ("retimed-target-panel-gated", (*_RETIMED_TARGET, ("reset_panel_range", 1.0), *_GATED)),
+    # The gate with half the demo starts anywhere behind the frontier: on CPU runs of the gated arm,
+    # once the frontier reached the demonstration's start the policy no longer installed from 10 steps
+    # after the demonstration's own pickup, as if the carry, no longer started at, was forgotten; the
+    # spread starts of ``-wide-gated`` keep it but judge the frontier by as few as a sixteenth of its starts.
+    ("retimed-target-replay-gated", (*_RETIMED_TARGET, ("reset_replay", 0.5), *_GATED)),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

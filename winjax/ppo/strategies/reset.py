@@ -56,6 +56,14 @@ class ResetHParams:
         "within this many demo steps after the frontier's state (0: every demo-started episode counts), "
         "so that with a wide ``reset_window`` the frontier is still judged by the starts at it.",
     )
+    replay: jax.Array = hparam(
+        0.0,
+        FRACTION,
+        "``reset``: the chance that a demo-started env begins anywhere from the frontier to the demo's "
+        "last start (uniform) instead of within ``reset_window`` of the frontier, so that the stretch "
+        "already learned keeps being started at while the frontier's own starts stay dense; such "
+        "starts do not count towards the frontier's success rate (0: none).",
+    )
     min_episodes: jax.Array = hparam(
         1,
         Rule(integer=True, low=1, high=I32_MAX),
@@ -310,11 +318,18 @@ def demo_starts(
     env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
 ) -> tuple[EnvState, jax.Array]:
     """`demo_start_state`, and bool[num_envs]: the starts the frontier is judged by, those within
-    ``reset_judge_window`` demo steps after it (all where it is 0)."""
+    ``reset_judge_window`` demo steps after it (all where it is 0) and not replayed (``reset_replay``)."""
     key_index, key_env = jax.random.split(key)
     indices = demo_start_indices(demos, hp, back, key_index, num_envs)
+    frontier = reset_start_index(demos, hp, back)
     window = hp.reset.judge_window
-    judged = (window <= 0) | (indices - reset_start_index(demos, hp, back) <= window)
+    judged = (window <= 0) | (indices - frontier <= window)
+    # Its own fold, so that at reset_replay 0 the starts are those without it, key for key.
+    key_pick, key_spread = jax.random.split(jax.random.fold_in(key, 5))
+    replayed = jax.random.uniform(key_pick, (num_envs,)) < hp.reset.replay
+    spread = frontier + jax.random.randint(key_spread, (num_envs,), 0, last_start(demos, hp) - frontier + 1)
+    indices = jnp.where(replayed, spread, indices)
+    judged = judged & ~replayed
     starts = jax.tree.map(lambda x: x[hp.demo.index][indices], demos.starts)
     if hasattr(env, "vary_target"):
         # Its own fold, so that the starts' other keys stay as they are; at range 0 it is the identity.
