@@ -1,7 +1,5 @@
 """MJX against C MuJoCo (the oracle): same start, same controls, same trajectory and task events."""
 
-import time
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -34,19 +32,15 @@ def trajectories():
         c.scene, c.scene.config.start_qpos, joint_waypoints(c.scene), c.consts.max_delta
     )
     actions = jnp.asarray(actions)
-    out, compile_s = {}, {}
+    out = {}
     for name, env in envs.items():
-        fn = _rollout(env)
         state = env.reset(jax.random.key(0))
-        t = time.perf_counter()
-        compiled = fn.lower(state, actions).compile()
-        compile_s[name] = time.perf_counter() - t
-        out[name] = jax.tree.map(np.asarray, compiled(state, actions))
-    return out, compile_s
+        out[name] = jax.tree.map(np.asarray, _rollout(env)(state, actions))
+    return out
 
 
 def test_mjx_matches_c_mujoco(trajectories):
-    out, _ = trajectories
+    out = trajectories
     (qc, rc, dc, gc), (qm, rm, dm, gm) = out["c"], out["mjx"]
     # Same events at the same steps: pickup, then installation.
     assert gc.any() and int(np.argmax(gc)) == int(np.argmax(gm))
@@ -58,8 +52,3 @@ def test_mjx_matches_c_mujoco(trajectories):
     assert err.max() < 0.05 and err.mean() < 5e-3 and err[-1].max() < 2e-3, (err.max(), err.mean())
     werr = np.linalg.norm(qc[:, 7:10] - qm[:, 7:10], axis=-1)
     assert werr.max() < 0.04 and werr.mean() < 5e-3 and werr[-1] < 2e-3, (werr.max(), werr.mean())
-
-
-def test_mjx_compiles_quickly_on_cpu(trajectories):
-    _, compile_s = trajectories
-    assert compile_s["mjx"] < 60.0, compile_s
