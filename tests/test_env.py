@@ -205,6 +205,49 @@ def test_vary_window_moves_only_a_resting_window_within_the_tasks_ranges():
     np.testing.assert_array_equal(np.asarray(vary(held, keys, 1.0).qpos)[5], q0)
 
 
+def test_toward_task_moves_a_start_to_the_tasks_own_draw():
+    """Width 0 (or a held window) is the start as it is and width 1 the task's own draw from the same
+    key, bit for bit; between them joints, window and target lie on the way, quaternions unit."""
+    from winjax.env.core import draw_start
+
+    env = make_env(EnvConfig(backend="c", nthread=1))
+    ids, at = env.scene.ids, env.scene.ids.window_qpos
+    start = draw_start(env, jax.random.key(0))
+    start = start.replace(qvel=start.qvel + 0.1)  # mid-motion, as a demonstration's state is
+    key = jax.random.key(1)
+    toward = jax.jit(env.toward_task)
+    fields = ("qpos", "qvel", "ctrl", "eq_active", "mocap_pos", "mocap_quat")
+    same, task, drawn = toward(start, key, 0.0), toward(start, key, 1.0), draw_start(env, key)
+    held = start.replace(eq_active=start.eq_active.at[ids.weld_eqs[0]].set(True))
+    for name in fields:
+        np.testing.assert_array_equal(np.asarray(getattr(same, name)), np.asarray(getattr(start, name)))
+        np.testing.assert_array_equal(np.asarray(getattr(task, name)), np.asarray(getattr(drawn, name)))
+        np.testing.assert_array_equal(
+            np.asarray(getattr(toward(held, key, 0.5), name)), np.asarray(getattr(held, name))
+        )
+    half = toward(start, key, 0.5)
+    mid = lambda a, b: (np.asarray(a) + np.asarray(b)) / 2  # noqa: E731
+    arm = np.asarray(ids.arm_qpos)
+    np.testing.assert_allclose(np.asarray(half.qpos)[arm], mid(start.qpos, drawn.qpos)[arm], atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(half.qpos)[at : at + 3], mid(start.qpos, drawn.qpos)[at : at + 3], atol=1e-6
+    )
+    np.testing.assert_allclose(np.asarray(half.qvel), mid(start.qvel, drawn.qvel), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(half.ctrl), mid(start.ctrl, drawn.ctrl), atol=1e-6)
+    t = ids.target_mocap
+    np.testing.assert_allclose(
+        np.asarray(half.mocap_pos)[t], mid(start.mocap_pos, drawn.mocap_pos)[t], atol=1e-6
+    )
+    for q, q0, q1 in (
+        (half.qpos[at + 3 : at + 7], start.qpos[at + 3 : at + 7], drawn.qpos[at + 3 : at + 7]),
+        (half.mocap_quat[t], start.mocap_quat[t], drawn.mocap_quat[t]),
+    ):
+        q, q0, q1 = (np.asarray(x, float) for x in (q, q0, q1))
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-6
+        # Halfway along the turn: as far from either end.
+        assert abs(abs(q @ q0) - abs(q @ q1)) < 1e-5 and abs(q @ q0) >= abs(q0 @ q1) - 1e-6
+
+
 def test_restart_where_puts_masked_envs_back_at_their_start():
     """The eval's parking: masked envs get the start's physics, step 0 and fresh flags; others keep all."""
     from winjax.env.core import restart_where

@@ -220,6 +220,46 @@ def test_the_forward_phase_widens_only_while_the_tasks_own_starts_succeed():
     assert float(D.advance_curriculum(counted, D.ResetStats.zeros(), faded, on, flags, last).ended) == 8.0
 
 
+def test_the_widened_forward_phase_grows_the_starts_width_while_they_succeed():
+    """``reset_widen``: in the forward phase p stays at p_0 while the width of the demo starts grows
+    over ``reset_forward`` updates, each one only while the episodes from those starts (the frontier's
+    counts) succeed at ``reset_forward_threshold``; at width 1 the curriculum ends (p = 0)."""
+    hp = HParams.create(
+        demo_updates=100, reset_fraction=0.8, reset_min_episodes=4, reset_forward=4, reset_widen=1
+    )
+    gated = hp.replace(reset_forward_threshold=jnp.float32(0.5))
+    reverse = D.ResetState.zeros(2).replace(back=jnp.int32(6))
+    widths = [float(D.start_width(hp, reverse.replace(forward=jnp.int32(f)))) for f in (-1, 0, 1, 2, 4, 9)]
+    np.testing.assert_allclose(widths, [0.0, 0.0, 0.25, 0.5, 1.0, 1.0])
+    p = [
+        float(D.reset_probability(hp, jnp.int32(0), reverse.replace(forward=jnp.int32(f))))
+        for f in (-1, 0, 3, 4)
+    ]
+    np.testing.assert_allclose(p, [0.8, 0.8, 0.8, 0.0])
+    # Without it the width is 0 throughout, and p falls as before.
+    assert (
+        float(D.start_width(hp.replace(reset_widen=jnp.int32(0)), reverse.replace(forward=jnp.int32(2))))
+        == 0.0
+    )
+    on, flags, last = jnp.ones((), bool), jnp.zeros(2, bool), jnp.int32(5)
+    state = reverse.replace(forward=jnp.int32(1))
+
+    def advance(s, ended, successes, task=(0, 0), h=gated):
+        stats = D.ResetStats.zeros().replace(
+            ended=jnp.int32(ended),
+            successes=jnp.int32(successes),
+            task_ended=jnp.int32(task[0]),
+            task_successes=jnp.int32(task[1]),
+        )
+        return D.advance_curriculum(s, stats, h, on, flags, last)
+
+    held = advance(state, 8, 2, task=(8, 8))  # the task's own starts do not open this gate
+    assert (int(held.forward), int(held.back), float(held.ended)) == (1, 6, 8.0)
+    assert int(advance(held, 8, 8).forward) == 2  # 10 of 16 pass 0.5
+    assert int(advance(state, 2, 0).forward) == 2  # too few to judge: it widens
+    assert int(advance(state, 8, 2, h=hp).forward) == 2  # no gate: it widens every update
+
+
 def test_reset_starts_spread_over_the_window():
     demos = _three_rows().replace(start_mask=jnp.array([[True] * 6]), starts=jnp.arange(6.0)[None])
 

@@ -153,6 +153,41 @@ class Env:
         # At scale 0 (or held) the shift is 0 and the turn the identity: the start as it is, exactly.
         return start.replace(qpos=start.qpos.at[at : at + 2].add(shift).at[at + 3 : at + 7].set(quat))
 
+    def toward_task(self, start: StartState, key: jax.Array, width: jax.Array) -> StartState:
+        """``start`` moved ``width`` of the way to a fresh draw of the task's own start (`draw_start`
+        with ``key``): joint angles and servo targets, velocities, the window's pose and the target's,
+        each interpolated (quaternions normalised). 0, or a start that holds the window: ``start`` as
+        it is; 1: the task's own draw, exactly. The ``reset`` strategy's forward phase widens the
+        starts at a demonstration's first state so (``reset_widen``): at every width the arm and the
+        window are where some blend of two states of the task has them, before the pickup."""
+        ids = self.scene.ids
+        held = jnp.any(start.eq_active[jnp.array(ids.weld_eqs)])
+        task = draw_start(self, key)
+        w = jnp.clip(jnp.asarray(width, jnp.float32), 0.0, 1.0)
+        lerp = lambda a, b: a + w * (b.astype(a.dtype) - a)  # noqa: E731
+        at = ids.window_qpos
+        qpos = (
+            lerp(start.qpos, task.qpos)
+            .at[at + 3 : at + 7]
+            .set(_nlerp(start.qpos[at + 3 : at + 7], task.qpos[at + 3 : at + 7], w))
+        )
+        blended = start.replace(
+            qpos=qpos,
+            qvel=lerp(start.qvel, task.qvel),
+            ctrl=lerp(start.ctrl, task.ctrl),
+            mocap_pos=start.mocap_pos.at[ids.target_mocap].set(
+                lerp(start.mocap_pos[ids.target_mocap], task.mocap_pos[ids.target_mocap])
+            ),
+            mocap_quat=start.mocap_quat.at[ids.target_mocap].set(
+                _nlerp(start.mocap_quat[ids.target_mocap], task.mocap_quat[ids.target_mocap], w)
+            ),
+        )
+        # The ends exactly: the interpolation's rounding (and normalising) would move them by an ulp.
+        at_task = start.replace(**{f: getattr(task, f) for f in PHYSICS_FIELDS})
+        pick = lambda cond, a, b: jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)  # noqa: E731
+        blended = pick(w >= 1.0, at_task, blended)
+        return pick(held | (w <= 0.0), start, blended)
+
     def start_of(self, state: EnvState) -> StartState:
         """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
         grip under ``grasp="hold"``). The ``reset`` strategy keeps the agent's own pickups so."""
@@ -167,6 +202,14 @@ def _pose_jitter(key: jax.Array, dims: int, scale, pos_range: float, yaw_range: 
     shift = jax.random.uniform(k_pos, (dims,), jnp.float32, -1.0, 1.0) * scale * pos_range
     yaw = jax.random.uniform(k_yaw, (), jnp.float32, -1.0, 1.0) * scale * yaw_range
     return shift, yaw
+
+
+def _nlerp(a: jax.Array, b: jax.Array, w: jax.Array) -> jax.Array:
+    """The unit quaternion ``w`` of the way from ``a`` to ``b`` along the shorter arc (normalised
+    linear interpolation: the turns here are a few degrees, where it is as good as a slerp)."""
+    b = jnp.where(jnp.dot(a, b) < 0, -b, b)
+    q = a + w * (b - a)
+    return q / jnp.linalg.norm(q)
 
 
 def make_env(config: EnvConfig | None = None) -> Env:

@@ -145,7 +145,14 @@ def curriculum(w: dict) -> dict:
             for k in ("update", "frontier_q25", "frontier_q50", "frontier_q75", "frontier_rate")
             + ("policy_std", "approx_kl", "episode_return")
         }
-        d |= {"forward_share": [], "probability": [], "collided": [], "timed_out": [], "picked": []}
+        d |= {
+            "forward_share": [],
+            "probability": [],
+            "width": [],
+            "collided": [],
+            "timed_out": [],
+            "picked": [],
+        }
         d |= {"own_share": [], "own_success": [], "task_success": []}
         d["demo_steps"] = span
         for u in sorted(by_update):
@@ -166,6 +173,8 @@ def curriculum(w: dict) -> dict:
             # 0 is the forward phase's first update, not a missing value.
             d["forward_share"].append(float(np.mean([f is not None and f >= 0 for f in forward])))
             d["probability"].append(float(np.mean([r.get("reset_probability") or 0.0 for r in rs])))
+            # How far the demo starts have moved towards the task's own (reset_widen).
+            d["width"].append(float(np.mean([r.get("reset_width") or 0.0 for r in rs])))
             # How this update's judged demo-started episodes ended, pooled over seeds (None if none
             # ended): a frontier that stalls on collisions wants another fix than one that times out.
             ended = sum(r.get("reset_ended") or 0 for r in rs)

@@ -232,6 +232,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
         (2, "timed_out", True, "--"),
         (2, "picked", True, ":"),
         (3, "probability", False, "-"),
+        (3, "width", False, "--"),
     )
     for color, (strategy, runs) in zip(colors, by_strategy.items(), strict=True):
         for i, key, rate, style in panels:
@@ -260,7 +261,7 @@ def plot_curriculum(results: dict, path: str) -> str | None:
         "frontier: fraction of the demo walked back",
         f"success from the frontier -, from own pickups -- ({window}-update mean)",
         "frontier episodes: collided -, timed out --, had picked up :",
-        "p_k (start at it)",
+        "p_k (start at it) -, width of the widened starts --",
     )
     for ax, title in zip(axes, titles, strict=True):
         ax.set_title(title, fontsize=9)

@@ -476,6 +476,16 @@ _VARIANTS = (
     # after the demonstration's own pickup, as if the carry, no longer started at, was forgotten; the
     # spread starts of ``-wide-gated`` keep it but judge the frontier by as few as a sixteenth of its starts.
     ("retimed-target-replay-gated", (*_RETIMED_TARGET, ("reset_replay", 0.5), *_GATED)),
+    # The forward phase widens the demo starts themselves: from the demonstration's first states
+    # towards fresh draws of the task's own start (joints, window and target), over 100 updates while
+    # the episodes from them succeed at 0.5 or more. On an H200 run of the gated arm over ten
+    # demonstrations, two frontiers reached the demonstration's start and the gate then held the mix
+    # of starts with no success from the task's own: the step from one start to the whole of the
+    # task's was too large to learn from.
+    (
+        "retimed-target-widen",
+        (*_RETIMED_TARGET, ("reset_widen", 1), ("reset_forward", 100), ("reset_forward_threshold", 0.5)),
+    ),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",

@@ -34,6 +34,7 @@ from winjax.ppo.strategies.reset import (
     reset_hook,
     reset_probability,
     reset_start_index,
+    start_width,
     task_start_step,
 )
 from winjax.ppo.strategies.sil import Sil, episode_success, sil_terms
@@ -160,6 +161,7 @@ __all__ = [
     "reset_start_index",
     "sample_slot",
     "sil_terms",
+    "start_width",
     "task_start_step",
     "union_strategy",
 ]

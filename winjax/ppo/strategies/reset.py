@@ -131,6 +131,17 @@ class ResetHParams:
         "or fewer than ``reset_min_episodes`` of them have ended; otherwise it holds the mix of starts "
         "where it is (0: it widens every update).",
     )
+    widen: jax.Array = hparam(
+        0,
+        Rule(integer=True, low=0, high=1, note="1: from the demo's start, 0: by mixing"),
+        "``reset``: how the forward phase widens the starts to the task's own. 0: a growing share of "
+        "the auto-resets goes to the task's own start (p falls to 0 over ``reset_forward`` updates). "
+        "1: the demo starts themselves move from the demonstration's first states towards fresh draws "
+        "of the task's own start (``Env.toward_task``), a width that grows to 1 over ``reset_forward`` "
+        "updates while p stays; with ``reset_forward_threshold`` the width grows only while the "
+        "episodes from those starts succeed at that rate (judged as the frontier is). At width 1 the "
+        "curriculum's starts are the task's own, and the curriculum ends.",
+    )
     memory: jax.Array = hparam(
         0,
         I32_SIZE,
@@ -259,8 +270,18 @@ def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> 
     p0 = jnp.clip(hp.reset.fraction, 0.0, 1.0)
     span = jnp.maximum(hp.reset.forward, 1).astype(jnp.float32)
     fading = jnp.clip(1.0 - state.forward.astype(jnp.float32) / span, 0.0, 1.0)
+    # With reset_widen the starts themselves widen, at p_0, until they are the task's own.
+    fading = jnp.where(hp.reset.widen > 0, (fading > 0).astype(jnp.float32), fading)
     p = jnp.where(state.forward < 0, p0, p0 * fading)
     return jnp.where(update_idx < hp.demo.updates, p, 0.0)
+
+
+def start_width(hp: HParams, state: ResetState) -> jax.Array:
+    """f32[]: how far the demo starts move towards the task's own (``reset_widen``; `Env.toward_task`):
+    0 while the frontier moves back, then ``forward / reset_forward``, up to 1; always 0 without it."""
+    span = jnp.maximum(hp.reset.forward, 1).astype(jnp.float32)
+    width = jnp.clip(state.forward.astype(jnp.float32) / span, 0.0, 1.0)
+    return jnp.where((hp.reset.widen > 0) & (state.forward >= 0), width, 0.0)
 
 
 def last_start(demos: DemoSet, hp: HParams) -> jax.Array:
@@ -315,10 +336,17 @@ def _max_steps(env) -> int | None:
 
 
 def demo_starts(
-    env, demos: DemoSet, hp: HParams, back: jax.Array, key: jax.Array, num_envs: int
+    env,
+    demos: DemoSet,
+    hp: HParams,
+    back: jax.Array,
+    key: jax.Array,
+    num_envs: int,
+    width: jax.Array | float = 0.0,
 ) -> tuple[EnvState, jax.Array]:
     """`demo_start_state`, and bool[num_envs]: the starts the frontier is judged by, those within
-    ``reset_judge_window`` demo steps after it (all where it is 0) and not replayed (``reset_replay``)."""
+    ``reset_judge_window`` demo steps after it (all where it is 0) and not replayed (``reset_replay``).
+    ``width``: how far the starts move towards the task's own (`start_width`; 0: not at all)."""
     key_index, key_env = jax.random.split(key)
     indices = demo_start_indices(demos, hp, back, key_index, num_envs)
     frontier = reset_start_index(demos, hp, back)
@@ -338,6 +366,9 @@ def demo_starts(
     if hasattr(env, "vary_window"):
         keys = jax.random.split(jax.random.fold_in(key, 4), num_envs)
         starts = jax.vmap(env.vary_window, in_axes=(0, 0, None))(starts, keys, hp.reset.panel_range)
+    if hasattr(env, "toward_task"):
+        keys = jax.random.split(jax.random.fold_in(key, 6), num_envs)
+        starts = jax.vmap(env.toward_task, in_axes=(0, 0, None))(starts, keys, width)
     state = jax.vmap(env.start_from)(starts, jax.random.split(key_env, num_envs))
     # Envs without a step limit of their own (the probes) keep their episodes as they are.
     max_steps = _max_steps(env)
@@ -509,8 +540,13 @@ def advance_curriculum(
     task_ended = jnp.where(begin_forward, 0.0, add(state.task_ended, stats.task_ended))
     task_successes = jnp.where(begin_forward, 0.0, add(state.task_successes, stats.task_successes))
     gate = hp.reset.forward_threshold
-    few = task_ended < jnp.maximum(hp.reset.min_episodes, 1)
-    widen = (gate <= 0) | few | (task_successes / jnp.maximum(task_ended, 1.0) >= gate)
+    # reset_widen judges the widened demo starts, which the frontier's counts hold in the forward
+    # phase; otherwise the gate judges the task's own starts.
+    by_frontier = hp.reset.widen > 0
+    gate_ended = jnp.where(by_frontier, ended, task_ended)
+    gate_successes = jnp.where(by_frontier, successes, task_successes)
+    few = gate_ended < jnp.maximum(hp.reset.min_episodes, 1)
+    widen = (gate <= 0) | few | (gate_successes / jnp.maximum(gate_ended, 1.0) >= gate)
     grown = jnp.where(~reverse & active & widen, state.forward + 1, state.forward)
     forward = jnp.where(begin_forward, 0, grown)
     return state.replace(
@@ -548,6 +584,7 @@ class Reset(Strategy):
         "reset/frontier_rate": np.float32(0.0),
         "reset/forward": np.int32(-1),
         "reset/probability": np.float32(0.0),
+        "reset/width": np.float32(0.0),
     }
     off = {"reset_fraction": 0.0}
 
@@ -581,7 +618,8 @@ class Reset(Strategy):
         with jax.named_scope("ppo/demo_reset"):
             num_envs = ppo.config.num_envs
             key_state, key_hook = jax.random.split(jax.random.fold_in(key, 1))
-            start, judged = demo_starts(ppo.env, ppo.demos, hp, state.back, key_state, num_envs)
+            width = start_width(hp, state)
+            start, judged = demo_starts(ppo.env, ppo.demos, hp, state.back, key_state, num_envs, width)
             own, keep = None, None
             if state.own is not None:
                 # Its own fold: the frontier's keys stay as they are without reset_own.
@@ -592,7 +630,7 @@ class Reset(Strategy):
             return Restart(
                 hook=reset_hook(start, p, judged, own, keep, task_start_step(ppo.env, hp, p)),
                 carry=(state.from_demo, ResetStats.zeros(), key_hook, state.held, state.own, state.from_task),
-                metrics={"reset/probability": p},
+                metrics={"reset/probability": p, "reset/width": width},
             )
 
     def finish(self, ppo, state, restart_carry, hp, update_idx):
