@@ -96,6 +96,7 @@ h200() {
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target,recompute+dapg+reset@retimed-target-gated,recompute+dapg+reset@retimed-target-wide-gated --n-values 3000 --budget-updates 3000 --eval-every 25 --budget-minutes 6 --out /root/out/gated --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target --budget-updates 200 --eval-every 50 --no-solo --no-peers --out /root/out/s128x32 --no-progress
   python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 2 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target --set ppo.num_envs=256 --set ppo.unroll_length=16 --budget-updates 200 --eval-every 50 --no-solo --no-peers --out /root/out/s256x16 --no-progress
+  python -m winjax.cli bench convergence --preset paper-task-strategies --seeds 3 --demo-retime 1 --strategies recompute+dapg+reset@retimed-target-gated,recompute+dapg+reset@retimed-target-widen --n-values 3000 --budget-updates 800 --eval-every 25 --budget-minutes 7.7 --no-solo --no-peers --out /root/out/widen --no-progress
   python benchmarks/train_throughput.py --backend mjx --impl warp --num-envs 16384 --out runs/train_mjx_warp_brax_h200.json
   python benchmarks/tune_learner.py --backend mjx --impl warp --updates 400 --seeds 8 --lr 1e-3 --log-std -0.5 -1.0 --ent-coef 0 0.003 --rotation-shaping 0 --target-shaping 1 --warp-njmax 64 --out runs/tune_njmax64_shaped_h200.json
 }
