@@ -381,6 +381,7 @@ _RETIMED_TARGET = (*_RETIMED, ("reset_target_range", 1.0))
 # Demo starts over the whole demonstration behind the frontier, which is judged by those near it.
 _SPREAD = (("reset_window", 10000), ("reset_judge_window", 16))
 _GATED = (("reset_forward_threshold", 0.5), ("reset_task_horizon", 500))
+_WIDEN = (("reset_widen", 1), ("reset_forward", 100), ("reset_forward_threshold", 0.5))
 _VARIANTS = (
     ("paced", _PACED),
     ("paced-dapg", (*_PACED, ("dapg_lambda1", 1.0))),
@@ -484,8 +485,13 @@ _VARIANTS = (
     # task's was too large to learn from.
     (
         "retimed-target-widen",
-        (*_RETIMED_TARGET, ("reset_widen", 1), ("reset_forward", 100), ("reset_forward_threshold", 0.5)),
+        (*_RETIMED_TARGET, *_WIDEN),
     ),
+    # gamma 0.997 instead of the paper's 0.99: the arm takes 200-330 control steps from a
+    # demonstration's start to the opening, where 0.99 leaves 5-13 % of the installation's reward and
+    # the pickup's +1 comes about 100 steps in. On an H200 run of ``retimed-target-widen`` the
+    # frontier's episodes picked the window up and then timed out (64-95 % on seven demonstrations).
+    ("retimed-target-widen-g997", (*_RETIMED_TARGET, *_WIDEN, ("gamma", 0.997))),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
