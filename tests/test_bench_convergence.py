@@ -413,11 +413,21 @@ def test_paper_task_cpu_records_the_curriculum(paper_task):
         assert d["update"] == list(range(p.budget_updates)) and d["demo_steps"] > 5000
         assert all(0.0 <= q <= 1.0 for q in d["frontier_q50"])
         assert d["probability"][0] == pytest.approx(0.9)  # reset_fraction while moving back
+        # Each seed's end: its frontier as a fraction of the demo, its phase, p and the starts' width.
+        ends = d["end_by_seed"]
+        assert sorted(ends) == ["0", "1"]
+        assert all(
+            0.0 <= e["frontier"] <= 1.0 and e["forward"] >= -1 and e["width"] == 0.0 for e in ends.values()
+        )
+        # Of two seeds the median is their mean.
+        mean = np.mean([e["frontier"] for e in ends.values()])
+        assert mean == pytest.approx(d["frontier_q50"][-1], abs=1e-3)
         shares = [x for x in d["collided"] + d["timed_out"] if x is not None]
         assert shares and all(0.0 <= x <= 1.0 for x in shares)
     assert os.path.getsize(os.path.join(out, "convergence_paper-task-cpu_curriculum.png")) > 10_000
     text = report(p, r)
     assert "reverse-then-forward curriculum" in text and "M2 d1 N4 reset" in text
+    assert "seeds at the end:" in text and "of 2 in the forward phase" in text
 
 
 def test_curves_end_where_a_clock_stopped_group_stopped():

@@ -130,12 +130,14 @@ def curriculum(w: dict) -> dict:
     (medians). Empty without the strategy."""
     lengths = w.get("demo_starts")
     rows: dict[str, dict[int, list[dict]]] = {}
+    seeds: dict[int, int] = {}  # id of an update row -> the seed of its agent
     for g in w["groups"]:
         for r in g["update_rows"]:
-            setting, _ = w["agents"][g["agents"][r["seed"]]]
+            setting, seed = w["agents"][g["agents"][r["seed"]]]
             if setting.demo is None or "reset" not in setting.strategy.partition("@")[0].split("+"):
                 continue
             rows.setdefault(setting.name, {}).setdefault(r["update"], []).append(r)
+            seeds[id(r)] = seed
     out = {}
     for name, by_update in rows.items():
         demo = next(s.demo for s in w["settings"] if s.name == name)
@@ -199,6 +201,19 @@ def curriculum(w: dict) -> dict:
             for k in ("policy_std", "approx_kl", "episode_return"):
                 vals = [r[k] for r in rs if r.get(k) is not None]
                 d[k].append(float(np.median(vals)) if vals else None)
+        # Where each seed's curriculum ended: the medians above hide how many seeds got how far.
+        last = by_update[max(by_update)]
+        d["end_by_seed"] = {
+            str(seeds[id(r)]): {
+                "frontier": _digits(float(min((r.get("reset_frontier_steps") or 0) / span, 1.0)))
+                if span
+                else None,
+                "forward": r.get("reset_forward"),
+                "probability": _digits(r.get("reset_probability")),
+                "width": _digits(r.get("reset_width")),
+            }
+            for r in sorted(last, key=lambda r: seeds[id(r)])
+        }
         # Shares and fractions of a few hundred episodes or demo steps: four digits say all they can.
         out[name] = _thinned(
             {k: [_digits(v) for v in vs] if isinstance(vs, list) else vs for k, vs in d.items()}

@@ -149,6 +149,12 @@ def curriculum_lines(curriculum: dict) -> list[str]:
             line += f"; {float(np.mean(own)):.0%} of its starts at the agent's own pickups"
             if success:
                 line += f", {float(np.mean(success)):.0%} of those installed"
+        ends = list((d.get("end_by_seed") or {}).values())
+        if ends:
+            n = len(ends)
+            begun = sum((e["forward"] is not None and e["forward"] >= 0) for e in ends)
+            done = sum(e["probability"] == 0.0 for e in ends)
+            line += f"; seeds at the end: {begun} of {n} in the forward phase, {done} of {n} done (p = 0)"
         lines.append(line)
     return lines
 
