@@ -492,6 +492,10 @@ _VARIANTS = (
     # the pickup's +1 comes about 100 steps in. On an H200 run of ``retimed-target-widen`` the
     # frontier's episodes picked the window up and then timed out (64-95 % on seven demonstrations).
     ("retimed-target-widen-g997", (*_RETIMED_TARGET, *_WIDEN, ("gamma", 0.997))),
+    # Half the demo starts anywhere behind the frontier, not judged, while the starts widen: on the
+    # H200 run of ``retimed-target-widen``, on demonstrations 2 and 8 success from the demonstration's
+    # start fell to about 0 once the frontier stood there and no later state was started at.
+    ("retimed-target-widen-replay", (*_RETIMED_TARGET, ("reset_replay", 0.5), *_WIDEN)),
     # Judged, as the others are, by the starts within 320 demo steps of the frontier.
     (
         "paced-all-slow-wide",
