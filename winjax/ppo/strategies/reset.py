@@ -129,7 +129,8 @@ class ResetHParams:
         "``reset``: the forward phase widens the starts only while the task's own episodes that ended "
         "recently (counted as the frontier's are, with ``reset_memory``) succeed at this rate or more, "
         "or fewer than ``reset_min_episodes`` of them have ended; otherwise it holds the mix of starts "
-        "where it is (0: it widens every update).",
+        "where it is (0: it widens every update). With ``reset_widen`` it judges the widened demo "
+        "starts instead, by the frontier's counts.",
     )
     widen: jax.Array = hparam(
         0,
