@@ -115,7 +115,7 @@ demo_log_ratio_mean demo_log_ratio_std demo_ratio_q10 demo_ratio_q50 demo_ratio_
 demo_grad_share dapg_loss sil_loss dapg_weight sil_rows reset_starts reset_ended reset_successes reset_collisions
 reset_timeouts reset_picked reset_own_starts reset_own_ended reset_own_successes reset_own_kept reset_own_slots reset_task_ended
 reset_task_successes reset_back
-reset_frontier_steps reset_frontier_rate reset_forward reset_probability nonfinite_rows nonfinite_grads env_nonfinite_resets
+reset_frontier_steps reset_frontier_rate reset_forward reset_probability reset_width nonfinite_rows nonfinite_grads env_nonfinite_resets
 nonfinite_actions""".split()
 
 
