@@ -442,6 +442,24 @@ def test_demo_starts_draw_the_target_as_the_task_does(window):
     np.testing.assert_array_equal(moved.obs[:, 14:17], moved.physics.mocap_pos[:, ids.target_mocap])
 
 
+def test_widened_demo_starts_are_the_tasks_own_at_width_1(window):
+    """``reset_widen``'s width 1 turns every demo start that does not hold the window into a draw of
+    the task's own start (joint angles within the task's noise of its default); held ones stay."""
+    env, _, demo_set = window
+    ids, c = env.scene.ids, env.consts
+    hp, key = HParams.create(reset_window=10000), jax.random.key(0)
+    stored, _ = D.demo_starts(env, demo_set, hp, jnp.int32(10000), key, 32)
+    wide, _ = D.demo_starts(env, demo_set, hp, jnp.int32(10000), key, 32, jnp.float32(1.0))
+    held = np.asarray(stored.physics.eq_active)[:, list(ids.weld_eqs)].any(axis=1)
+    assert 0 < held.sum() < 32  # the starts span the whole demonstration: some before the pickup
+    arm = np.asarray(ids.arm_qpos)
+    q0, q1 = np.asarray(stored.physics.qpos)[:, arm], np.asarray(wide.physics.qpos)[:, arm]
+    np.testing.assert_array_equal(q1[held], q0[held])
+    off = np.abs(q1[~held] - np.asarray(c.start_qpos))
+    assert off.max() <= env.config.joint_noise + 1e-6 and np.abs(q1[~held] - q0[~held]).max() > 1e-3
+    np.testing.assert_array_equal(np.asarray(wide.physics.qvel)[~held], 0.0)
+
+
 def test_reset_hook_counts_the_ended_episodes_that_had_picked_up():
     from flax import struct
 
