@@ -122,8 +122,7 @@ class Env:
         The grasp flag follows the welds: a start with a grasp weld on is a held window (its pickup
         reward counted as paid). Used by the ``reset`` demo strategy.
         """
-        held = jnp.any(start.eq_active[jnp.array(self.scene.ids.weld_eqs)])
-        return state_at(self, start, key, grasped=held)
+        return state_at(self, start, key, grasped=self._holds_window(start))
 
     def vary_target(self, start: StartState, key: jax.Array, scale: jax.Array) -> StartState:
         """``start`` with the target's pose re-drawn as the task's starts draw it, around its own
@@ -145,8 +144,7 @@ class Env:
         tool, so the shift of a few centimetres keeps it a state of the task; the ``reset`` strategy
         varies its demo starts so (``reset_panel_range``)."""
         cfg, ids = self.config, self.scene.ids
-        held = jnp.any(start.eq_active[jnp.array(ids.weld_eqs)])
-        scale = jnp.where(held, 0.0, scale)
+        scale = jnp.where(self._holds_window(start), 0.0, scale)
         shift, yaw = _pose_jitter(key, 2, scale, cfg.window_xy_range, cfg.window_yaw_range)
         at = ids.window_qpos
         quat = geometry.quat_mul(geometry.yaw_quat(yaw), start.qpos[at + 3 : at + 7])
@@ -161,7 +159,6 @@ class Env:
         starts at a demonstration's first state so (``reset_widen``): at every width the arm and the
         window are where some blend of two states of the task has them, before the pickup."""
         ids = self.scene.ids
-        held = jnp.any(start.eq_active[jnp.array(ids.weld_eqs)])
         task = draw_start(self, key)
         w = jnp.clip(jnp.asarray(width, jnp.float32), 0.0, 1.0)
         lerp = lambda a, b: a + w * (b.astype(a.dtype) - a)  # noqa: E731
@@ -186,7 +183,11 @@ class Env:
         at_task = start.replace(**{f: getattr(task, f) for f in PHYSICS_FIELDS})
         pick = lambda cond, a, b: jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)  # noqa: E731
         blended = pick(w >= 1.0, at_task, blended)
-        return pick(held | (w <= 0.0), start, blended)
+        return pick(self._holds_window(start) | (w <= 0.0), start, blended)
+
+    def _holds_window(self, start: StartState) -> jax.Array:
+        """bool[]: a grasp weld of ``start`` is on (the window is held)."""
+        return jnp.any(start.eq_active[jnp.array(self.scene.ids.weld_eqs)])
 
     def start_of(self, state: EnvState) -> StartState:
         """The ``StartState`` that `start_from` starts an episode at ``state``'s physics from (with its
