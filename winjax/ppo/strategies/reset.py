@@ -269,20 +269,23 @@ def reset_probability(hp: HParams, update_idx: jax.Array, state: ResetState) -> 
     over ``reset_forward`` updates; 0 once ``k >= N``.
     """
     p0 = jnp.clip(hp.reset.fraction, 0.0, 1.0)
-    span = jnp.maximum(hp.reset.forward, 1).astype(jnp.float32)
-    fading = jnp.clip(1.0 - state.forward.astype(jnp.float32) / span, 0.0, 1.0)
+    done = _forward_done(hp, state)
     # With reset_widen the starts themselves widen, at p_0, until they are the task's own.
-    fading = jnp.where(hp.reset.widen > 0, (fading > 0).astype(jnp.float32), fading)
+    fading = jnp.where(hp.reset.widen > 0, (done < 1.0).astype(jnp.float32), 1.0 - done)
     p = jnp.where(state.forward < 0, p0, p0 * fading)
     return jnp.where(update_idx < hp.demo.updates, p, 0.0)
+
+
+def _forward_done(hp: HParams, state: ResetState) -> jax.Array:
+    """f32[]: the share of the forward phase's ``reset_forward`` updates done, in [0, 1]."""
+    span = jnp.maximum(hp.reset.forward, 1).astype(jnp.float32)
+    return jnp.clip(state.forward.astype(jnp.float32) / span, 0.0, 1.0)
 
 
 def start_width(hp: HParams, state: ResetState) -> jax.Array:
     """f32[]: how far the demo starts move towards the task's own (``reset_widen``; `Env.toward_task`):
     0 while the frontier moves back, then ``forward / reset_forward``, up to 1; always 0 without it."""
-    span = jnp.maximum(hp.reset.forward, 1).astype(jnp.float32)
-    width = jnp.clip(state.forward.astype(jnp.float32) / span, 0.0, 1.0)
-    return jnp.where((hp.reset.widen > 0) & (state.forward >= 0), width, 0.0)
+    return jnp.where((hp.reset.widen > 0) & (state.forward >= 0), _forward_done(hp, state), 0.0)
 
 
 def last_start(demos: DemoSet, hp: HParams) -> jax.Array:
