@@ -129,15 +129,14 @@ def curriculum(w: dict) -> dict:
     window up, and the policy's standard deviation, approximate KL and training episodes' return
     (medians). Empty without the strategy."""
     lengths = w.get("demo_starts")
-    rows: dict[str, dict[int, list[dict]]] = {}
-    seeds: dict[int, int] = {}  # id of an update row -> the seed of its agent
+    # Per setting and update: (the agent's seed, its update row).
+    rows: dict[str, dict[int, list[tuple[int, dict]]]] = {}
     for g in w["groups"]:
         for r in g["update_rows"]:
             setting, seed = w["agents"][g["agents"][r["seed"]]]
             if setting.demo is None or "reset" not in setting.strategy.partition("@")[0].split("+"):
                 continue
-            rows.setdefault(setting.name, {}).setdefault(r["update"], []).append(r)
-            seeds[id(r)] = seed
+            rows.setdefault(setting.name, {}).setdefault(r["update"], []).append((seed, r))
     out = {}
     for name, by_update in rows.items():
         demo = next(s.demo for s in w["settings"] if s.name == name)
@@ -158,7 +157,7 @@ def curriculum(w: dict) -> dict:
         d |= {"own_share": [], "own_success": [], "task_success": []}
         d["demo_steps"] = span
         for u in sorted(by_update):
-            rs = by_update[u]
+            rs = [r for _, r in by_update[u]]
             if all(r.get("reset_frontier_steps") is not None for r in rs):
                 # In demo steps: ``reset_back`` counts motion, not steps, with reset_by_motion.
                 back = np.asarray([r["reset_frontier_steps"] for r in rs], float)
@@ -201,18 +200,17 @@ def curriculum(w: dict) -> dict:
             for k in ("policy_std", "approx_kl", "episode_return"):
                 vals = [r[k] for r in rs if r.get(k) is not None]
                 d[k].append(float(np.median(vals)) if vals else None)
-        # Where each seed's curriculum ended: the medians above hide how many seeds got how far.
-        last = by_update[max(by_update)]
+        # Where each seed's curriculum ended (the loop's last update, its rows and frontiers): the
+        # medians above hide how many seeds got how far.
+        ends = sorted(zip(by_update[u], frac, strict=True), key=lambda e: e[0][0])
         d["end_by_seed"] = {
-            str(seeds[id(r)]): {
-                "frontier": _digits(float(min((r.get("reset_frontier_steps") or 0) / span, 1.0)))
-                if span
-                else None,
+            str(seed): {
+                "frontier": _digits(float(f)) if span else None,
                 "forward": r.get("reset_forward"),
                 "probability": _digits(r.get("reset_probability")),
                 "width": _digits(r.get("reset_width")),
             }
-            for r in sorted(last, key=lambda r: seeds[id(r)])
+            for (seed, r), f in ends
         }
         # Shares and fractions of a few hundred episodes or demo steps: four digits say all they can.
         out[name] = _thinned(
